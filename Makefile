@@ -1,0 +1,70 @@
+# The two commands: `make demo` (set up, build the demo corpus, train, make stimuli, serve the study) and
+# `make test` (set up, run the whole suite). Both set everything up from nothing and are idempotent.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+PIP := $(VENV)/bin/pip
+DEMO := demo
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+HOST ?= 127.0.0.1
+PORT ?= 5000
+
+.PHONY: setup python-env node-env system-packages test demo serve lint bench clean
+
+setup: system-packages python-env node-env
+
+python-env: $(VENV)/.installed
+$(VENV)/.installed: pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PIP) install --quiet --upgrade pip
+	@# torch first and exactly: this version is the CPU build on the project machines
+	$(PIP) install --quiet torch==2.13.0
+	$(PIP) install --quiet -e '.[dev,bench]'
+	@touch $@
+
+node-env: node_modules/.installed
+node_modules/.installed: package.json package-lock.json
+	npm ci --no-audit --no-fund --loglevel=error
+	@touch $@
+
+# Debian's chromium drives the browser tests (Playwright downloads no browser of its own here).
+system-packages:
+	@command -v chromium >/dev/null 2>&1 || { $(SUDO) apt-get update -q && \
+		$(SUDO) DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends chromium; }
+
+test: setup
+	$(PY) -m pytest
+
+lint: python-env
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+# ---- the demo: each step is a file target, so a second `make demo` redoes only what changed ----
+$(DEMO)/corpus/split.json: | python-env
+	$(PY) -m generator demo-corpus $(DEMO)/corpus
+	$(PY) -m generator dataset-info $(DEMO)/corpus
+
+$(DEMO)/runs/bilstm/best.pt: $(DEMO)/corpus/split.json
+	$(PY) -m generator train $(DEMO)/corpus --preset demo --out $(DEMO)/runs/bilstm
+
+$(DEMO)/stimuli/manifest.json: $(DEMO)/runs/bilstm/best.pt
+	$(PY) -m generator stimuli --dataset $(DEMO)/corpus --checkpoint $(DEMO)/runs/bilstm/best.pt \
+		--out $(DEMO)/stimuli --force
+	$(PY) -m generator check-stimuli $(DEMO)/stimuli
+
+demo: setup $(DEMO)/stimuli/manifest.json
+	@echo "checkpoint and loss curve: $(DEMO)/runs/bilstm/ (best.pt, config.json, loss.png)"
+	$(MAKE) --no-print-directory serve STUDY_STIMULI_DIR=$(DEMO)/stimuli
+
+serve: setup
+	HOST=$(HOST) PORT=$(PORT) bash scripts/serve.sh
+
+bench: setup
+	$(PY) bench/bvh.py
+	$(PY) bench/inference.py
+	$(PY) bench/train.py
+	$(PY) bench/analysis.py
+
+clean:
+	rm -rf $(DEMO) .pytest_cache test-artifacts

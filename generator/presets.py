@@ -1,0 +1,180 @@
+"""Named training presets: features + model + training schedule + target + split, as frozen dataclasses.
+
+A Preset is what generator/train.py trains from and what every checkpoint (and the config.json beside it)
+records, so generator/infer.py rebuilds exactly the network and features a checkpoint was trained with.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Literal
+
+from generator.audio import FeatureConfig
+from generator.dataset import SplitConfig
+from generator.model import ModelConfig
+
+Representation = Literal["euler", "sixd", "quat"]
+
+# values per joint of each target representation
+REPRESENTATION_WIDTH: dict[str, int] = {"euler": 3, "sixd": 6, "quat": 4}
+
+# The revised setting drops the legs: for the paper's 51-joint skeleton the 8 joints Left/Right UpLeg, Leg,
+# Foot, ToeBase; the same pattern catches the common spellings of other skeletons (Thigh, Knee, Shin, Toe_End).
+LEG_JOINTS_PATTERN = r"(UpLeg|Leg|Thigh|Knee|Shin|Calf|Ankle|Foot|Toe)"
+
+
+class PresetError(ValueError):
+    """A bad or unknown preset, or a preset dict that does not describe one."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The optimisation schedule (Adam on the masked MSE of normalised targets)."""
+
+    epochs: int = 100
+    batch_size: int = 8  # whole utterances per batch, padding masked out of the loss
+    learning_rate: float = 1e-3  # Keras' Adam default, which the paper used
+    grad_clip_norm: float | None = None  # the paper clips nothing
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1:
+            raise PresetError(f"epochs must be >= 1, got {self.epochs}")
+        if self.batch_size < 1:
+            raise PresetError(f"batch_size must be >= 1, got {self.batch_size}")
+        if not self.learning_rate > 0:
+            raise PresetError(f"learning_rate must be > 0, got {self.learning_rate}")
+        if self.grad_clip_norm is not None and not self.grad_clip_norm > 0:
+            raise PresetError(f"grad_clip_norm must be > 0 or None, got {self.grad_clip_norm}")
+
+
+@dataclass(frozen=True)
+class TargetConfig:
+    """What the network regresses: each predicted joint's rotation as Euler degrees (the paper, unwrapped in
+    time), 6-D (first two matrix columns) or a unit quaternion; plus an optional forward-kinematics position
+    loss. Joints whose names match `exclude_joints` (a regex, case-insensitive) are not predicted."""
+
+    representation: Representation = "euler"
+    fk_loss_weight: float = 0.0
+    exclude_joints: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.representation not in REPRESENTATION_WIDTH:
+            raise PresetError(
+                f"target representation must be one of {sorted(REPRESENTATION_WIDTH)}, got {self.representation!r}"
+            )
+        if not self.fk_loss_weight >= 0:
+            raise PresetError(f"fk_loss_weight must be >= 0, got {self.fk_loss_weight}")
+        if self.exclude_joints is not None:
+            try:
+                re.compile(self.exclude_joints)
+            except re.error as exc:
+                raise PresetError(
+                    f"exclude_joints {self.exclude_joints!r} is not a regular expression: {exc}"
+                ) from exc
+
+    @property
+    def width(self) -> int:
+        return REPRESENTATION_WIDTH[self.representation]
+
+    def excludes(self, joint_name: str) -> bool:
+        return (
+            self.exclude_joints is not None and re.search(self.exclude_joints, joint_name, re.I) is not None
+        )
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    target: TargetConfig = field(default_factory=TargetConfig)
+    split: SplitConfig = field(default_factory=SplitConfig)
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            raise PresetError("a preset needs a name")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "features": self.features.to_dict(),
+            "model": self.model.to_dict(),
+            "train": asdict(self.train),
+            "target": asdict(self.target),
+            "split": self.split.to_dict(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Preset:
+        expected = {"name", "features", "model", "train", "target", "split"}
+        if set(d) != expected:
+            raise PresetError(
+                f"a preset dict has the keys {sorted(expected)}; got missing {sorted(expected - set(d))}, "
+                f"unknown {sorted(set(d) - expected)}"
+            )
+        try:
+            return cls(
+                name=d["name"],
+                features=FeatureConfig.from_dict(d["features"]),
+                model=ModelConfig.from_dict(d["model"]),
+                train=TrainConfig(**d["train"]),
+                target=TargetConfig(**d["target"]),
+                split=SplitConfig.from_dict(d["split"]),
+            )
+        except (TypeError, ValueError) as exc:  # unknown / missing fields or bad values inside a section
+            raise PresetError(f"preset {d.get('name')!r}: {exc}") from exc
+
+    def with_options(
+        self,
+        *,
+        epochs: int | None = None,
+        representation: Representation | None = None,
+        fk_loss_weight: float | None = None,
+    ) -> Preset:
+        """A copy with command-line overrides applied; the name records that it was changed."""
+        train, target, suffix = self.train, self.target, []
+        if epochs is not None and epochs != train.epochs:
+            train = replace(train, epochs=epochs)
+        if representation is not None and representation != target.representation:
+            target = replace(target, representation=representation)
+            suffix.append(representation)
+        if fk_loss_weight is not None and fk_loss_weight != target.fk_loss_weight:
+            target = replace(target, fk_loss_weight=fk_loss_weight)
+            suffix.append(f"fk{fk_loss_weight:g}")
+        name = "+".join([self.name, *suffix])
+        return replace(self, name=name, train=train, target=target)
+
+
+def _presets() -> dict[str, Preset]:
+    paper = Preset("paper")
+    revised = Preset(
+        "paper-revised",
+        # 50 ms steps; the window grows with the hop so that no audio between frames goes unseen
+        features=replace(paper.features, hop_s=0.05, window_s=0.05, context=30),
+        train=replace(paper.train, epochs=500),
+        target=TargetConfig(exclude_joints=LEG_JOINTS_PATTERN),
+    )
+    rnn = replace(
+        paper, name="rnn-baseline", model=replace(paper.model, recurrent="rnn", bidirectional=False)
+    )
+    # the demo corpus (generator/democorpus.py) on a CPU in minutes: the paper's features and network, a short
+    # schedule with a larger step size
+    demo = Preset("demo", train=TrainConfig(epochs=30, batch_size=4, learning_rate=2e-3, grad_clip_norm=5.0))
+    demo_rnn = replace(demo, name="demo-rnn", model=rnn.model)
+    demo_sixd = replace(demo, name="demo-sixd", target=TargetConfig(representation="sixd"))
+    demo_sixd_fk = replace(
+        demo, name="demo-sixd-fk", target=TargetConfig(representation="sixd", fk_loss_weight=0.1)
+    )
+    return {p.name: p for p in (paper, revised, rnn, demo, demo_rnn, demo_sixd, demo_sixd_fk)}
+
+
+PRESETS: dict[str, Preset] = _presets()
+
+
+def get_preset(name: str) -> Preset:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise PresetError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}") from None

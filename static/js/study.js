@@ -1,0 +1,43 @@
+// Small scripts of the non-trial pages: the window size for the consent form, the sound check's clip, and the
+// end page's redirect (which only exists once the server has stored the last answer).
+"use strict";
+
+(function consentForm() {
+  const form = document.getElementById("consent-form");
+  if (!form) return;
+  const minWidth = Number(form.dataset.minWidth);
+  const minHeight = Number(form.dataset.minHeight);
+  const warning = document.getElementById("screen-warning");
+  function update() {
+    const width = window.innerWidth;
+    const height = window.innerHeight;
+    form.elements.screen_width.value = String(width);
+    form.elements.screen_height.value = String(height);
+    const small = width < minWidth || height < minHeight;
+    warning.hidden = !small;
+    if (small) {
+      warning.textContent = warning.dataset.text.replace("{width}", width).replace("{height}", height);
+    }
+  }
+  update();
+  window.addEventListener("resize", update);
+  form.addEventListener("submit", update);
+})();
+
+(function soundCheck() {
+  const button = document.getElementById("sound-play");
+  if (!button) return;
+  const audio = new Audio();
+  audio.preload = "auto";
+  button.addEventListener("click", () => {
+    // a fresh URL each time: the server may have chosen a new count after a wrong answer
+    audio.src = button.dataset.src + "?t=" + Date.now();
+    audio.play().catch(() => { button.focus(); });
+  });
+})();
+
+(function endRedirect() {
+  const el = document.getElementById("redirect");
+  if (!el) return;
+  window.setTimeout(() => { window.location.assign(el.dataset.href); }, 3000);
+})();

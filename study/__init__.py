@@ -1,0 +1,89 @@
+"""The perceptual study web app (Flask): reads the generator's stimulus manifest, runs counterbalanced trials and
+writes the ratings that `analysis` reads (docs/export.md). `flask --app study run` / gunicorn 'study:create_app()'.
+"""
+
+from __future__ import annotations
+
+import os
+from datetime import timedelta
+from pathlib import Path
+
+from flask import Flask, abort
+from flask_wtf.csrf import CSRFProtect
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_DATABASE_URL = f"sqlite:///{REPO / 'instance' / 'study.db'}"
+MAX_BODY_BYTES = 64 * 1024  # a trial's answers or a batch of events are a few kB
+ENVIRONMENT_KEYS = ("DATABASE_URL", "SECRET_KEY", "STIMULI_DIR", "DEFINITION", "RESEARCHER_PASSWORD")
+
+csrf = CSRFProtect()
+
+
+def create_app(test_config: dict | None = None) -> Flask:
+    """Config (defaults, STUDY_* environment, test_config), database, CSRF, blueprints, CLI, error handlers."""
+    app = Flask(
+        __name__,
+        template_folder="../templates",
+        static_folder="../static",
+        instance_path=str(REPO / "instance"),
+    )
+    app.config.from_mapping(
+        DATABASE_URL=DEFAULT_DATABASE_URL,
+        SECRET_KEY=None,
+        STIMULI_DIR=None,
+        DEFINITION=None,
+        RESEARCHER_PASSWORD=None,
+        VENDOR_DIR=str(REPO / "node_modules"),
+        MAX_CONTENT_LENGTH=MAX_BODY_BYTES,
+        WTF_CSRF_TIME_LIMIT=None,  # the token lives as long as the session: a slow participant must not lose a page
+        SESSION_COOKIE_HTTPONLY=True,
+        SESSION_COOKIE_SAMESITE="Lax",
+        SESSION_COOKIE_NAME="study_session",
+        PERMANENT_SESSION_LIFETIME=timedelta(days=2),
+    )
+    for key in ENVIRONMENT_KEYS:
+        value = os.environ.get(f"STUDY_{key}")
+        if value:
+            app.config[key] = value
+    if test_config:
+        app.config.from_mapping(test_config)
+    # Secure cookies unless debugging or testing over plain http; settable either way
+    app.config.setdefault("SESSION_COOKIE_SECURE", not (app.debug or app.testing))
+    if "STUDY_SESSION_COOKIE_SECURE" in os.environ:
+        app.config["SESSION_COOKIE_SECURE"] = os.environ["STUDY_SESSION_COOKIE_SECURE"].lower() in (
+            "1",
+            "true",
+            "yes",
+        )
+    if not app.config["SECRET_KEY"] and (app.debug or app.testing):
+        app.config["SECRET_KEY"] = os.urandom(32).hex()
+
+    from study import auth, db, errors, export, i18n, manifest, participant, researcher
+
+    db.init_app_db(app)
+    csrf.init_app(app)
+    app.register_blueprint(participant.bp)
+    app.register_blueprint(researcher.bp)
+    # sendBeacon cannot set headers: the events route checks the token itself (header or body field)
+    csrf.exempt(participant.trial_events)
+    csrf.exempt(researcher.preview_events)
+    app.cli.add_command(manifest.load_stimuli_command)
+    app.cli.add_command(export.export_command)
+    app.cli.add_command(auth.set_researcher_password_command)
+    errors.register_error_handlers(app)
+    app.jinja_env.globals["t"] = i18n.t
+
+    @app.before_request
+    def _require_secret_key():
+        # CLI commands run without it; serving participants does not: it signs their session cookies
+        if not app.config["SECRET_KEY"]:
+            abort(503, description="STUDY_SECRET_KEY is not set")
+
+    @app.after_request
+    def _security_headers(response):
+        response.headers.setdefault("X-Content-Type-Options", "nosniff")
+        response.headers.setdefault("Referrer-Policy", "same-origin")
+        response.headers.setdefault("X-Frame-Options", "DENY")
+        return response
+
+    return app

@@ -1,0 +1,176 @@
+"""Starting a participation: the active study, the least-filled list, the reservation and the realised trials.
+
+Allocation is one database transaction (BEGIN IMMEDIATE on SQLite, SELECT ... FOR UPDATE of the study row on
+PostgreSQL), so that several server processes starting participants at once still fill the lists evenly.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import secrets
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+from pathlib import Path
+
+from flask import current_app
+from sqlalchemy import func, or_, select, update
+from sqlalchemy.orm import Session
+
+from study.db import get_session, write_transaction
+from study.definition import StudyDefinition, definition_from_dict
+from study.design import POSITIONS, arrangements, trial_order
+from study.models import Participant, Stimulus, Study, Trial, TrialSlot, Utterance, utcnow
+
+SOUND_CHECK_BEEPS = (2, 3, 4, 5)
+
+
+class AllocationError(ValueError):
+    """A participation that cannot start: no study loaded, or a recruitment id that already took part."""
+
+    def __init__(self, message: str, *, code: str) -> None:
+        super().__init__(message)
+        self.code = code  # "no_study", "already_done", "expired"
+
+
+@dataclass(frozen=True)
+class ActiveStudy:
+    pk: int
+    study_id: str
+    definition: StudyDefinition
+    stimuli_dir: Path
+
+
+@functools.lru_cache(maxsize=16)
+def _parsed_definition(study_pk: int, definition_sha256: str, source: str, raw: str) -> StudyDefinition:
+    # keyed by the stored hash: a study's definition never changes, so caching it is not mutable process state
+    return definition_from_dict(json.loads(raw), source=source)
+
+
+def active_study(session: Session | None = None) -> ActiveStudy | None:
+    """The study that new participants join, or None before `load-stimuli`."""
+    session = session or get_session()
+    row = session.scalars(select(Study).where(Study.is_active)).one_or_none()
+    if row is None:
+        return None
+    definition = _parsed_definition(
+        row.id, row.definition_sha256, f"definition of study {row.study_id}", json.dumps(row.definition)
+    )
+    folder = current_app.config.get("STIMULI_DIR") or row.stimuli_dir
+    return ActiveStudy(pk=row.id, study_id=row.study_id, definition=definition, stimuli_dir=Path(folder))
+
+
+def live_filter(now: datetime):
+    """Participants who hold a place in their list: completed, or active with an unexpired reservation."""
+    return or_(
+        Participant.status == "completed",
+        (Participant.status == "active") & (Participant.reserved_until > now),
+    )
+
+
+def list_fill(session: Session, study_pk: int, n_lists: int, now: datetime) -> list[int]:
+    """Per list, completed plus live reservations."""
+    rows = session.execute(
+        select(Participant.list_id, func.count())
+        .where(Participant.study_pk == study_pk, live_filter(now))
+        .group_by(Participant.list_id)
+    ).all()
+    fill = [0] * n_lists
+    for list_id, count in rows:
+        if 0 <= list_id < n_lists:
+            fill[list_id] = count
+    return fill
+
+
+def start_participant(
+    study: ActiveStudy,
+    *,
+    language: str,
+    recruitment_id: str | None = None,
+    recruitment_study_id: str | None = None,
+    recruitment_session_id: str | None = None,
+    screen_width_px: int | None = None,
+    screen_height_px: int | None = None,
+    user_agent: str | None = None,
+    now: datetime | None = None,
+) -> str:
+    """Reserve the least-filled list and create the participant's trials; returns the participant's public id."""
+    definition = study.definition
+    with write_transaction() as session:
+        now = now or utcnow()
+        # serialises allocations on PostgreSQL; on SQLite the IMMEDIATE transaction already holds the write lock
+        session.execute(select(Study.id).where(Study.id == study.pk).with_for_update()).one()
+        if recruitment_id is not None:
+            taken = session.scalars(
+                select(Participant).where(
+                    Participant.study_pk == study.pk, Participant.recruitment_id == recruitment_id
+                )
+            ).one_or_none()
+            if taken is not None:
+                raise AllocationError(
+                    f"recruitment id {recruitment_id!r} already took part", code="already_done"
+                )
+        # released on expiry: an expired reservation no longer counts and its participant cannot continue
+        session.execute(
+            update(Participant)
+            .where(
+                Participant.study_pk == study.pk,
+                Participant.status == "active",
+                Participant.reserved_until <= now,
+            )
+            .values(status="expired")
+        )
+        fill = list_fill(session, study.pk, definition.n_lists, now)
+        list_id = min(range(definition.n_lists), key=lambda p: (fill[p], p))
+        seed = secrets.randbits(31)
+        order = trial_order(seed, definition.n_trials)
+        participant = Participant(
+            study_pk=study.pk,
+            public_id=secrets.token_urlsafe(16),
+            recruitment_id=recruitment_id,
+            recruitment_study_id=recruitment_study_id,
+            recruitment_session_id=recruitment_session_id,
+            list_id=list_id,
+            seed=seed,
+            trial_order=order,
+            language=language,
+            status="active",
+            started_at=now,
+            reserved_until=now + timedelta(minutes=definition.reservation_minutes),
+            screen_width_px=screen_width_px,
+            screen_height_px=screen_height_px,
+            user_agent=(user_agent or "")[:500] or None,
+            sound_check_beeps=secrets.choice(SOUND_CHECK_BEEPS),
+        )
+        session.add(participant)
+        utterances = session.scalars(
+            select(Utterance).where(Utterance.study_pk == study.pk).order_by(Utterance.manifest_index)
+        ).all()
+        stimuli = {
+            (s.utterance_pk, s.condition): s
+            for s in session.scalars(
+                select(Stimulus).join(Utterance).where(Utterance.study_pk == study.pk)
+            ).all()
+        }
+        layout = arrangements(definition.design, list_id, definition.n_trials)  # per utterance: (l, c, r)
+        for trial_index, u in enumerate(order):
+            utt = utterances[u]
+            trial = Trial(
+                participant=participant,
+                trial_index=trial_index,
+                utterance_pk=utt.id,
+                audio_token=secrets.token_urlsafe(18),
+            )
+            session.add(trial)
+            for slot, condition_index in enumerate(layout[u]):
+                stim = stimuli[(utt.id, definition.conditions[condition_index])]
+                session.add(
+                    TrialSlot(
+                        trial=trial,
+                        slot=slot,
+                        position=POSITIONS[slot],
+                        stimulus_pk=stim.id,
+                        media_token=secrets.token_urlsafe(18),
+                    )
+                )
+        return participant.public_id

@@ -1,0 +1,132 @@
+"""The database connection of the study app: engine per app, one session per request, and `flask init-db`.
+
+SQLite by default (WAL journal and a busy timeout set on every connection; transactions begun explicitly so that
+allocation can take the write lock up front with BEGIN IMMEDIATE), or any SQLAlchemy URL (PostgreSQL via psycopg).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import click
+from flask import Flask, current_app, g
+from flask.cli import with_appcontext
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.orm import Session, sessionmaker
+
+from study.models import Base
+
+SQLITE_BUSY_TIMEOUT_MS = 15000
+
+
+class DatabaseError(ValueError):
+    """A database URL or state the app cannot work with."""
+
+
+@dataclass(frozen=True)
+class StudyDB:
+    engine: Engine
+    sessionmaker: sessionmaker[Session]
+
+    @property
+    def is_sqlite(self) -> bool:
+        return self.engine.dialect.name == "sqlite"
+
+
+def make_engine(url: str) -> Engine:
+    """An engine for `url`; SQLite connections get WAL, foreign keys, a busy timeout and explicit BEGIN."""
+    if not url:
+        raise DatabaseError("DATABASE_URL is empty: set STUDY_DATABASE_URL or the DATABASE_URL config key")
+    if url.startswith("sqlite"):
+        engine = create_engine(url, connect_args={"timeout": SQLITE_BUSY_TIMEOUT_MS / 1000})
+
+        @event.listens_for(engine, "connect")
+        def _sqlite_connect(dbapi_connection, _record) -> None:
+            # pysqlite's own implicit BEGIN would defeat BEGIN IMMEDIATE; the "begin" hook below emits it instead
+            dbapi_connection.isolation_level = None
+            cur = dbapi_connection.cursor()
+            cur.execute("PRAGMA journal_mode=WAL")
+            cur.execute(f"PRAGMA busy_timeout={SQLITE_BUSY_TIMEOUT_MS}")
+            cur.execute("PRAGMA foreign_keys=ON")
+            cur.close()
+
+        @event.listens_for(engine, "begin")
+        def _sqlite_begin(conn) -> None:
+            mode = conn.get_execution_options().get("sqlite_begin", "DEFERRED")
+            conn.exec_driver_sql(f"BEGIN {mode}")
+
+        return engine
+    return create_engine(url, pool_pre_ping=True)
+
+
+def init_app_db(app: Flask) -> None:
+    engine = make_engine(app.config["DATABASE_URL"])
+    app.extensions["study_db"] = StudyDB(engine, sessionmaker(engine, expire_on_commit=False))
+    app.teardown_appcontext(_close_session)
+    app.cli.add_command(init_db_command)
+
+
+def study_db() -> StudyDB:
+    return current_app.extensions["study_db"]
+
+
+def get_session() -> Session:
+    """The request's session (created on first use, closed at teardown)."""
+    if "db_session" not in g:
+        g.db_session = study_db().sessionmaker()
+    return g.db_session
+
+
+@contextmanager
+def write_transaction() -> Iterator[Session]:
+    """A fresh session in one transaction, committed on success, rolled back on any error.
+
+    On SQLite it begins IMMEDIATE: the write lock is taken (waiting up to the busy timeout) before anything is
+    read, so read-then-write decisions cannot race and a lock upgrade can never fail half-way. On PostgreSQL the
+    callers lock the rows they decide on with SELECT ... FOR UPDATE.
+    """
+    db = study_db()
+    session = db.sessionmaker()
+    try:
+        if db.is_sqlite:
+            session.connection(execution_options={"sqlite_begin": "IMMEDIATE"})
+        yield session
+        session.commit()
+    except BaseException:
+        session.rollback()
+        raise
+    finally:
+        session.close()
+
+
+def _close_session(_exc: BaseException | None) -> None:
+    session = g.pop("db_session", None)
+    if session is not None:
+        session.close()
+
+
+def init_db(*, drop: bool = False) -> None:
+    """Create every table and the ratings_export view (idempotent); `drop=True` first removes them all."""
+    from study.export import create_export_view, drop_export_view
+
+    engine = study_db().engine
+    with engine.begin() as conn:
+        if drop:
+            drop_export_view(conn)
+            Base.metadata.drop_all(conn)
+        Base.metadata.create_all(conn)
+        create_export_view(conn)
+
+
+@click.command("init-db")
+@click.option("--drop", is_flag=True, help="drop all tables first (destroys every answer stored)")
+@with_appcontext
+def init_db_command(drop: bool) -> None:
+    """Create the study tables and the ratings_export view."""
+    if drop:
+        click.confirm("This deletes every stored answer. Continue?", abort=True)
+    init_db(drop=drop)
+    url = study_db().engine.url.render_as_string(hide_password=True)
+    click.echo(f"initialised the study database at {url}")

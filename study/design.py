@@ -1,0 +1,73 @@
+"""Counterbalancing of conditions over the left, centre and right positions, and the per-participant trial order.
+
+Pure functions (no database): allocation (study/allocation.py) picks a list, these say what the list shows.
+Conditions are indices 0, 1, 2 into the definition's conditions (O, P, M in the paper); an arrangement is the
+tuple of condition indices at (left, centre, right). See ../shared/docs/study-design.md.
+"""
+
+from __future__ import annotations
+
+import itertools
+import random
+
+DESIGNS = ("A", "B", "C")
+POSITIONS = ("left", "centre", "right")
+ARRANGEMENTS: tuple[tuple[int, int, int], ...] = tuple(itertools.permutations(range(3)))  # all 6
+# L1 = {OPM, PMO, MOP} (cyclic shifts), L2 = {OMP, MPO, POM} (the reversed cycle)
+L1: tuple[tuple[int, int, int], ...] = tuple(tuple((r + k) % 3 for k in range(3)) for r in range(3))
+L2: tuple[tuple[int, int, int], ...] = tuple(tuple((-r - k) % 3 for k in range(3)) for r in range(3))
+
+
+class DesignError(ValueError):
+    """A design that cannot balance the requested number of trials, or a list id outside the design."""
+
+
+def n_lists(design: str, n_trials: int) -> int:
+    """How many counterbalancing lists the design has for `n_trials` trials (one utterance per trial)."""
+    if design not in DESIGNS:
+        raise DesignError(f"design must be one of {DESIGNS}, got {design!r}")
+    if n_trials < 3 or n_trials % 3:
+        raise DesignError(f"design {design}: n_trials must be a positive multiple of 3, got {n_trials}")
+    if design == "A":
+        return 3
+    if design == "B":
+        return 6
+    if n_trials < 6:
+        raise DesignError(
+            f"design C shows all 6 arrangements to each participant: needs n_trials >= 6, got {n_trials}"
+        )
+    return 2 * n_trials
+
+
+def _design_c_slots(n_trials: int, k: int) -> list[tuple[int, int, int]]:
+    """A slot sequence with each L1 arrangement m - k times and each L2 arrangement k times (m = n_trials / 3)."""
+    m = n_trials // 3
+    slots = [a for a in L1 for _ in range(m - k)] + [a for a in L2 for _ in range(k)]
+    return slots
+
+
+def arrangements(design: str, list_id: int, n_trials: int) -> list[tuple[int, int, int]]:
+    """The arrangement shown with each utterance u = 0..n_trials-1 (manifest order) in list `list_id`.
+
+    A: row (u + p) mod 3 of L1. B: L1 if p < 3 else L2, row (u + p) mod 3. C: lists 0..n-1 rotate the utterances
+    through a slot sequence with k = floor(m/2) L2 repeats, lists n..2n-1 through one with k = m - floor(m/2),
+    so that after 2n participants every utterance x arrangement cell holds m = n/3.
+    """
+    total = n_lists(design, n_trials)
+    if not 0 <= list_id < total:
+        raise DesignError(f"design {design} with {n_trials} trials has lists 0..{total - 1}, got {list_id}")
+    if design in ("A", "B"):
+        square = L1 if design == "A" or list_id < 3 else L2
+        return [square[(u + list_id) % 3] for u in range(n_trials)]
+    m = n_trials // 3
+    k = m // 2 if list_id < n_trials else m - m // 2
+    slots = _design_c_slots(n_trials, k)
+    rotation = list_id % n_trials
+    return [slots[(u + rotation) % n_trials] for u in range(n_trials)]
+
+
+def trial_order(seed: int, n_trials: int) -> list[int]:
+    """The utterance indices in the order a participant sees them: a shuffle reproducible from `seed`."""
+    order = list(range(n_trials))
+    random.Random(seed).shuffle(order)
+    return order

@@ -1,0 +1,68 @@
+"""Error handlers of the study app: a translated page for browsers, `{"error": ...}` for JSON routes, never a stack
+trace; the 500 handler rolls the request's database session back.
+"""
+
+from __future__ import annotations
+
+from flask import Flask, g, jsonify, render_template, request
+from flask_wtf.csrf import CSRFError
+from werkzeug.exceptions import HTTPException
+
+from study.i18n import t
+from study.participant import ParticipantError
+
+HTTP_KEYS = {
+    400: "bad_request",
+    403: "no_session",
+    404: "not_found",
+    405: "method_not_allowed",
+    413: "too_large",
+}
+
+
+def _wants_json() -> bool:
+    return (
+        request.is_json
+        or request.method == "POST"
+        and request.mimetype == "application/json"
+        or (request.accept_mimetypes.best == "application/json")
+    )
+
+
+def _respond(status: int, key: str, detail: str = ""):
+    message = t(key)
+    if _wants_json():
+        body = {"error": message}
+        if detail:
+            body["detail"] = detail
+        return jsonify(body), status
+    return render_template("error.html", status=status, message=message, key=key), status
+
+
+def _rollback() -> None:
+    session = g.pop("db_session", None)
+    if session is not None:
+        session.rollback()
+        session.close()
+
+
+def register_error_handlers(app: Flask) -> None:
+    @app.errorhandler(ParticipantError)
+    def participant_error(exc: ParticipantError):
+        return _respond(exc.status, exc.key, exc.detail)
+
+    @app.errorhandler(CSRFError)
+    def csrf_error(exc: CSRFError):
+        return _respond(400, "csrf", f"CSRF check failed: {exc.description}")
+
+    @app.errorhandler(HTTPException)
+    def http_error(exc: HTTPException):
+        if exc.code == 503:
+            return _respond(503, "no_study", exc.description or "")
+        return _respond(exc.code or 500, HTTP_KEYS.get(exc.code or 500, "bad_request"), exc.description or "")
+
+    @app.errorhandler(Exception)
+    def server_error(exc: Exception):
+        _rollback()
+        app.logger.exception("unhandled error on %s %s", request.method, request.path)
+        return _respond(500, "server_error")

@@ -1,0 +1,237 @@
+"""The study database: SQLAlchemy 2.0 typed models, with the rules that keep answers sound written as constraints.
+
+Loaded stimuli (studies, utterances, stimuli), participants with their list and realised trials, the answers,
+attention-check answers, playback events, and the researcher's credential. Read by study/export.py's view.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    CheckConstraint,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+POSITION_CHECK = "position IN ('left', 'centre', 'right')"
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+class Base(DeclarativeBase):
+    type_annotation_map = {datetime: DateTime(timezone=True)}
+
+
+class Study(Base):
+    """One loaded stimulus set with the definition it runs under; exactly one is active at a time."""
+
+    __tablename__ = "studies"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_id: Mapped[str] = mapped_column(String(200), unique=True)  # manifest study_id
+    manifest_sha256: Mapped[str] = mapped_column(String(64))
+    manifest: Mapped[dict] = mapped_column(JSON)
+    definition: Mapped[dict] = mapped_column(JSON)
+    definition_sha256: Mapped[str] = mapped_column(String(64))
+    stimuli_dir: Mapped[str] = mapped_column(Text)
+    fps: Mapped[float] = mapped_column(Float)
+    is_active: Mapped[bool] = mapped_column(Boolean, default=True)
+    loaded_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+    utterances: Mapped[list[Utterance]] = relationship(
+        back_populates="study", order_by="Utterance.manifest_index"
+    )
+
+
+class Utterance(Base):
+    __tablename__ = "utterances"
+    __table_args__ = (
+        UniqueConstraint("study_pk", "utterance_id"),
+        UniqueConstraint("study_pk", "manifest_index"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_pk: Mapped[int] = mapped_column(ForeignKey("studies.id"))
+    manifest_index: Mapped[int]  # u of study/design.py: the manifest order
+    utterance_id: Mapped[str] = mapped_column(String(200))
+    audio_path: Mapped[str] = mapped_column(Text)
+    audio_sha256: Mapped[str] = mapped_column(String(64))
+    sr: Mapped[int]
+    n_samples: Mapped[int]
+    duration_s: Mapped[float]
+
+    study: Mapped[Study] = relationship(back_populates="utterances")
+    stimuli: Mapped[list[Stimulus]] = relationship(back_populates="utterance")
+
+
+class Stimulus(Base):
+    __tablename__ = "stimuli"
+    __table_args__ = (UniqueConstraint("utterance_pk", "condition"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    utterance_pk: Mapped[int] = mapped_column(ForeignKey("utterances.id"))
+    stimulus_id: Mapped[str] = mapped_column(String(300))
+    condition: Mapped[str] = mapped_column(String(50))
+    path: Mapped[str] = mapped_column(Text)
+    sha256: Mapped[str] = mapped_column(String(64))
+    duration_s: Mapped[float]
+    fps: Mapped[float]
+    n_frames: Mapped[int]
+    donor: Mapped[str | None] = mapped_column(String(200))
+
+    utterance: Mapped[Utterance] = relationship(back_populates="stimuli")
+
+
+class Participant(Base):
+    """A participation: its list reservation, its seed and state. `public_id` is the exported participant_id."""
+
+    __tablename__ = "participants"
+    __table_args__ = (
+        UniqueConstraint("study_pk", "recruitment_id"),
+        CheckConstraint("status IN ('active', 'completed', 'expired')", name="participant_status"),
+        CheckConstraint("list_id >= 0", name="participant_list"),
+        Index("ix_participants_alloc", "study_pk", "list_id", "status"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_pk: Mapped[int] = mapped_column(ForeignKey("studies.id"))
+    public_id: Mapped[str] = mapped_column(String(64), unique=True)
+    recruitment_id: Mapped[str | None] = mapped_column(String(200))  # PROLIFIC_PID; never exported
+    recruitment_study_id: Mapped[str | None] = mapped_column(String(200))
+    recruitment_session_id: Mapped[str | None] = mapped_column(String(200))
+    list_id: Mapped[int]
+    seed: Mapped[int]
+    trial_order: Mapped[list] = mapped_column(JSON)  # utterance indices in the order shown
+    language: Mapped[str] = mapped_column(String(8))
+    status: Mapped[str] = mapped_column(String(16), default="active")
+    started_at: Mapped[datetime] = mapped_column(default=utcnow)
+    reserved_until: Mapped[datetime]
+    completed_at: Mapped[datetime | None]
+    screen_width_px: Mapped[int | None]
+    screen_height_px: Mapped[int | None]
+    user_agent: Mapped[str | None] = mapped_column(Text)
+    sound_check_beeps: Mapped[int]
+    sound_check_passed_at: Mapped[datetime | None]
+    sound_check_attempts: Mapped[int] = mapped_column(default=0)
+    failed_attention_checks: Mapped[int] = mapped_column(default=0)
+    excluded: Mapped[bool] = mapped_column(default=False)
+    exclusion_reason: Mapped[str | None] = mapped_column(Text)
+
+    trials: Mapped[list[Trial]] = relationship(back_populates="participant", order_by="Trial.trial_index")
+
+
+class Trial(Base):
+    """One page of the realised order: an utterance, its three slots; answered when `submitted_at` is set."""
+
+    __tablename__ = "trials"
+    __table_args__ = (
+        UniqueConstraint("participant_pk", "trial_index"),
+        CheckConstraint("response_time_ms IS NULL OR response_time_ms >= 0", name="trial_response_time"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    participant_pk: Mapped[int] = mapped_column(ForeignKey("participants.id"))
+    trial_index: Mapped[int]
+    utterance_pk: Mapped[int] = mapped_column(ForeignKey("utterances.id"))
+    audio_token: Mapped[str] = mapped_column(String(64), unique=True)
+    submitted_at: Mapped[datetime | None]
+    response_time_ms: Mapped[int | None]
+
+    participant: Mapped[Participant] = relationship(back_populates="trials")
+    utterance: Mapped[Utterance] = relationship()
+    slots: Mapped[list[TrialSlot]] = relationship(back_populates="trial", order_by="TrialSlot.slot")
+    ratings: Mapped[list[Rating]] = relationship(back_populates="trial")
+
+
+class TrialSlot(Base):
+    """Which stimulus is shown at a position of a trial, behind an opaque media token."""
+
+    __tablename__ = "trial_slots"
+    __table_args__ = (
+        UniqueConstraint("trial_pk", "position"),
+        CheckConstraint(POSITION_CHECK, name="slot_position"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    trial_pk: Mapped[int] = mapped_column(ForeignKey("trials.id"))
+    slot: Mapped[int]  # 0, 1, 2 = left, centre, right
+    position: Mapped[str] = mapped_column(String(8))
+    stimulus_pk: Mapped[int] = mapped_column(ForeignKey("stimuli.id"))
+    media_token: Mapped[str] = mapped_column(String(64), unique=True)
+
+    trial: Mapped[Trial] = relationship(back_populates="slots")
+    stimulus: Mapped[Stimulus] = relationship()
+
+
+class Rating(Base):
+    __tablename__ = "ratings"
+    __table_args__ = (
+        UniqueConstraint("trial_pk", "position", "question"),
+        CheckConstraint("rating BETWEEN 1 AND 7", name="rating_range"),
+        CheckConstraint(POSITION_CHECK, name="rating_position"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    trial_pk: Mapped[int] = mapped_column(ForeignKey("trials.id"))
+    position: Mapped[str] = mapped_column(String(8))
+    question: Mapped[str] = mapped_column(String(32))
+    rating: Mapped[int]
+
+    trial: Mapped[Trial] = relationship(back_populates="ratings")
+
+
+class AttentionResponse(Base):
+    """An answer to an instructed-answer check; kept apart so the ratings export stays 135 rows a participant."""
+
+    __tablename__ = "attention_responses"
+    __table_args__ = (
+        UniqueConstraint("participant_pk", "check_id"),
+        CheckConstraint("answer BETWEEN 1 AND 7", name="attention_answer_range"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    participant_pk: Mapped[int] = mapped_column(ForeignKey("participants.id"))
+    check_id: Mapped[str] = mapped_column(String(32))
+    answer: Mapped[int]
+    expected: Mapped[int]
+    passed: Mapped[bool]
+    submitted_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Event(Base):
+    """A playback event reported by the trial page, with the client's and the server's clocks."""
+
+    __tablename__ = "events"
+    __table_args__ = (
+        CheckConstraint(
+            "type IN ('play', 'pause', 'ended', 'replay', 'visibility_hidden', 'visibility_visible', 'load_error')",
+            name="event_type",
+        ),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    trial_pk: Mapped[int] = mapped_column(ForeignKey("trials.id"), index=True)
+    type: Mapped[str] = mapped_column(String(32))
+    t_client_ms: Mapped[float]
+    audio_time_s: Mapped[float | None]
+    received_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Researcher(Base):
+    __tablename__ = "researchers"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    username: Mapped[str] = mapped_column(String(100), unique=True)
+    password_hash: Mapped[str] = mapped_column(Text)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)

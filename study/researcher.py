@@ -1,0 +1,193 @@
+"""The researcher's side, behind HTTP Basic authentication: progress per list, completions, exclusions, a preview of
+any trial (any utterance in any arrangement, conditions labelled) and the ratings export download.
+"""
+
+from __future__ import annotations
+
+import io
+from datetime import datetime
+
+from flask import Blueprint, Response, abort, g, jsonify, render_template, request, url_for
+from flask_wtf.csrf import generate_csrf
+from sqlalchemy import func, select
+
+from study.allocation import ActiveStudy, active_study
+from study.auth import researcher_required
+from study.db import get_session
+from study.design import ARRANGEMENTS, POSITIONS
+from study.export import export_rows, write_csv
+from study.i18n import TRIAL_TEXT_KEYS, t
+from study.models import AttentionResponse, Participant, Stimulus, Trial, Utterance, utcnow
+from study.participant import as_utc, render_trial, send_stimulus, validate_answers
+
+bp = Blueprint("researcher", __name__, url_prefix="/researcher")
+
+
+@bp.before_request
+@researcher_required
+def _authenticate() -> None:
+    g.lang = request.args.get("lang", "en") if request.args.get("lang") in ("ja", "en") else "en"
+
+
+def _study_or_404() -> ActiveStudy:
+    study = active_study()
+    if study is None:
+        abort(503, description="no study is loaded: run `flask --app study load-stimuli MANIFEST`")
+    return study
+
+
+def progress(study: ActiveStudy, now: datetime) -> dict:
+    """Per list: completed, live reservations, expired; and the participants with their state."""
+    session = get_session()
+    d = study.definition
+    lists = [
+        {"list_id": p, "completed": 0, "in_progress": 0, "expired": 0, "excluded": 0}
+        for p in range(d.n_lists)
+    ]
+    answered = dict(
+        session.execute(
+            select(Trial.participant_pk, func.count())
+            .join(Participant)
+            .where(Participant.study_pk == study.pk, Trial.submitted_at.is_not(None))
+            .group_by(Trial.participant_pk)
+        ).all()
+    )
+    people = []
+    for p in session.scalars(
+        select(Participant).where(Participant.study_pk == study.pk).order_by(Participant.started_at)
+    ):
+        state = p.status
+        if state == "active" and as_utc(p.reserved_until) <= now:
+            state = "expired"
+        key = {"completed": "completed", "active": "in_progress", "expired": "expired"}[state]
+        if 0 <= p.list_id < d.n_lists:
+            lists[p.list_id][key] += 1
+            lists[p.list_id]["excluded"] += int(p.excluded)
+        people.append(
+            {
+                "participant_id": p.public_id,
+                "list_id": p.list_id,
+                "state": state,
+                "trials_done": answered.get(p.id, 0),
+                "started_at": as_utc(p.started_at).isoformat(timespec="seconds"),
+                "excluded": p.excluded or state != "completed",
+                "exclusion_reason": p.exclusion_reason or ("" if state == "completed" else "not completed"),
+                "failed_attention_checks": p.failed_attention_checks,
+            }
+        )
+    return {
+        "study_id": study.study_id,
+        "design": d.design,
+        "n_trials": d.n_trials,
+        "lists": lists,
+        "participants": people,
+        "n_completed": sum(x["completed"] for x in lists),
+        "n_excluded": sum(1 for x in people if x["excluded"] and x["state"] == "completed"),
+    }
+
+
+@bp.get("/")
+def dashboard():
+    study = _study_or_404()
+    data = progress(study, utcnow())
+    if request.accept_mimetypes.best == "application/json":
+        return jsonify(data)
+    session = get_session()
+    utterances = session.scalars(
+        select(Utterance).where(Utterance.study_pk == study.pk).order_by(Utterance.manifest_index)
+    ).all()
+    n_attention = session.scalar(
+        select(func.count())
+        .select_from(AttentionResponse)
+        .join(Participant)
+        .where(Participant.study_pk == study.pk)
+    )
+    arrangements = ["".join(study.definition.conditions[i][0].upper() for i in a) for a in ARRANGEMENTS]
+    return render_template(
+        "researcher/dashboard.html",
+        data=data,
+        utterances=utterances,
+        arrangements=list(enumerate(arrangements)),
+        n_attention=n_attention,
+        definition=study.definition,
+    )
+
+
+@bp.get("/preview/<utterance_id>/<int:arrangement>")
+def preview(utterance_id: str, arrangement: int):
+    """Any utterance in any of the 6 arrangements, with the conditions shown; nothing is stored."""
+    study = _study_or_404()
+    if not 0 <= arrangement < len(ARRANGEMENTS):
+        abort(404)
+    session = get_session()
+    utt = session.scalars(
+        select(Utterance).where(Utterance.study_pk == study.pk, Utterance.utterance_id == utterance_id)
+    ).one_or_none()
+    if utt is None:
+        abort(404)
+    by_condition = {
+        s.condition: s for s in session.scalars(select(Stimulus).where(Stimulus.utterance_pk == utt.id))
+    }
+    conditions = [study.definition.conditions[i] for i in ARRANGEMENTS[arrangement]]
+    config = {
+        "trial_index": 0,
+        "n_trials": 1,
+        "audio_url": url_for("researcher.audio", utterance_pk=utt.id),
+        "motion_urls": [url_for("researcher.motion", stimulus_pk=by_condition[c].id) for c in conditions],
+        "prefetch": None,
+        "submit_url": url_for("researcher.preview_submit"),
+        "events_url": url_for("researcher.preview_events"),
+        "csrf_token": generate_csrf(),
+        "lang": g.lang,
+        "text": {key: t(key) for key in TRIAL_TEXT_KEYS},
+    }
+    heading = f"Preview: {utterance_id}, " + " | ".join(
+        f"{p}: {c}" for p, c in zip(POSITIONS, conditions, strict=True)
+    )
+    return render_trial(study, config, heading=heading, conditions=conditions)
+
+
+@bp.post("/preview/submit")
+def preview_submit():
+    study = _study_or_404()
+    validate_answers(request.get_json(silent=True), study.definition.question_ids)
+    return jsonify({"status": "preview_not_stored", "next_url": url_for("researcher.dashboard")})
+
+
+@bp.post("/preview/events")
+def preview_events():
+    return Response(status=204)
+
+
+@bp.get("/media/motion/<int:stimulus_pk>")
+def motion(stimulus_pk: int):
+    study = _study_or_404()
+    stim = get_session().get(Stimulus, stimulus_pk)
+    if stim is None or stim.utterance.study_pk != study.pk:
+        abort(404)
+    return send_stimulus(study.stimuli_dir, stim.path, "text/plain")
+
+
+@bp.get("/media/audio/<int:utterance_pk>")
+def audio(utterance_pk: int):
+    study = _study_or_404()
+    utt = get_session().get(Utterance, utterance_pk)
+    if utt is None or utt.study_pk != study.pk:
+        abort(404)
+    return send_stimulus(study.stimuli_dir, utt.audio_path, "audio/wav")
+
+
+@bp.get("/export.csv")
+def export_download():
+    study = _study_or_404()
+    buf = io.StringIO()
+    write_csv(export_rows(), buf)
+    stamp = utcnow().strftime("%Y%m%dT%H%M%SZ")
+    return Response(
+        buf.getvalue(),
+        mimetype="text/csv",
+        headers={
+            "Content-Disposition": f'attachment; filename="ratings-{study.study_id}-{stamp}.csv"',
+            "Cache-Control": "no-store",
+        },
+    )

@@ -1,0 +1,209 @@
+"""Inference (generator/infer.py): checkpoints of 3- and 6-channel skeletons -> BVH files read_bvh reads back;
+silence, 0.1 s and any sample rate; post-processing; the generate command."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import soundfile as sf
+import torch
+
+from generator import __main__ as cli
+from generator.audio import FeatureConfig
+from generator.bvh import Motion, Skeleton, read_bvh, write_bvh
+from generator.dataset import SplitConfig
+from generator.infer import InferError, generate_motion, load_checkpoint
+from generator.model import ModelConfig
+from generator.presets import LEG_JOINTS_PATTERN, Preset, TargetConfig, TrainConfig
+from generator.rotations import euler_to_matrix_joints, geodesic_angle_deg
+from generator.train import train
+
+SR = 16000
+FPS_BVH = 60.0
+NAMES = ("Hips", "Spine", "Neck", "RightArm", "RightForeArm", "LeftUpLeg", "LeftLeg")
+PARENTS = (-1, 0, 1, 1, 3, 0, 5)
+OFFSETS = ((0, 90, 0), (0, 10, 0), (0, 30, 0), (-15, 25, 0), (-28, 0, 0), (9, -5, 0), (0, -42, 0))
+
+
+def _skeleton(six_channels_everywhere: bool) -> Skeleton:
+    pos = ("Xposition", "Yposition", "Zposition")
+    rot = ("Zrotation", "Xrotation", "Yrotation")
+    other = ("Yrotation", "Xrotation", "Zrotation")  # a second rotation order in one file
+    channels = tuple(
+        (pos + rot) if j == 0 or six_channels_everywhere else (other if j % 2 else rot)
+        for j in range(len(NAMES))
+    )
+    ends = tuple(
+        np.array([0.0, 5.0, 0.0]) if name in ("Neck", "RightForeArm", "LeftLeg") else None for name in NAMES
+    )
+    return Skeleton(NAMES, np.array(PARENTS), np.array(OFFSETS, dtype=float), channels, ends)
+
+
+def write_tiny_dataset(root: Path, *, six_channels_everywhere: bool, n: int = 6, seed: int = 0) -> Path:
+    """n utterances of 1-1.6 s: tone bursts whose loudness drives the arm; paper layout (speech/, motion/)."""
+    rng = np.random.default_rng(seed)
+    sk = _skeleton(six_channels_everywhere)
+    (root / "speech").mkdir(parents=True)
+    (root / "motion").mkdir()
+    for i in range(n):
+        duration_s = 1.0 + 0.1 * i
+        t = np.arange(int(duration_s * SR)) / SR
+        envelope = 0.5 + 0.5 * np.sin(2 * np.pi * (1.5 + 0.2 * i) * t)
+        wav = (0.3 * envelope * np.sin(2 * np.pi * 220 * t) + 0.01 * rng.standard_normal(t.size)).astype(
+            np.float32
+        )
+        sf.write(root / "speech" / f"utt{i:02d}.wav", wav, SR)
+        n_frames = int(round(duration_s * FPS_BVH)) + 1
+        tm = np.arange(n_frames) / FPS_BVH
+        env_m = 0.5 + 0.5 * np.sin(2 * np.pi * (1.5 + 0.2 * i) * tm)
+        euler = rng.normal(0, 1.0, (n_frames, len(NAMES), 3))
+        euler[:, 3, 0] += 60 * env_m  # arm raise follows loudness
+        euler[:, 4, 1] += 40 * env_m
+        euler[:, 0, 0] += 175 + 10 * env_m  # the root crosses +-180: a wrap in the file
+        euler[:, 0, 0] = (euler[:, 0, 0] + 180) % 360 - 180
+        values = np.zeros((n_frames, sk.n_channels))
+        template = Motion(sk, 1 / FPS_BVH, values[:1])
+        motion = template.with_rotations(euler, root_positions=np.tile([1.0, 90.0, 2.0], (n_frames, 1)))
+        if six_channels_everywhere:  # non-root position channels repeat the offsets, as exporters write them
+            vals = motion.values.copy()
+            for j in range(1, sk.n_joints):
+                cols = sk.position_columns[j]
+                vals[:, cols] = sk.offsets[j]
+            motion = motion.with_values(vals)
+        write_bvh(motion, root / "motion" / f"utt{i:02d}.bvh")
+    return root
+
+
+def tiny_preset(**target) -> Preset:
+    return Preset(
+        "tiny",
+        features=FeatureConfig(hop_s=0.02, window_s=0.025, context=3),
+        model=ModelConfig(hidden_units=16),
+        train=TrainConfig(epochs=1, batch_size=2),
+        target=TargetConfig(**target),
+        split=SplitConfig(n_test=1, val_fraction=0.2, seed=0),
+    )
+
+
+@pytest.fixture(scope="module", params=[False, True], ids=["3-channel", "6-channel"])
+def checkpoint(request, tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("tiny")
+    data = write_tiny_dataset(root / "data", six_channels_everywhere=request.param)
+    result = train(data, tiny_preset(), root / "run", seed=0, progress=False)
+    return result.best_path
+
+
+def _speech(duration_s: float, sr: int = SR) -> np.ndarray:
+    t = np.arange(int(round(duration_s * sr))) / sr
+    return (0.3 * np.sin(2 * np.pi * 180 * t) * (0.5 + 0.5 * np.sin(2 * np.pi * 2 * t))).astype(np.float32)
+
+
+@pytest.mark.parametrize("postprocess", ["paper", "savgol", "none"])
+def test_generated_bvh_reads_back(checkpoint: Path, tmp_path: Path, postprocess: str) -> None:
+    gen = load_checkpoint(checkpoint)
+    motion = generate_motion(gen, _speech(1.5), sr=SR, postprocess=postprocess)
+    assert motion.fps == pytest.approx(gen.fps)
+    assert motion.n_frames == 1 + int(1.5 * SR) // gen.preset.features.hop_length
+    path = tmp_path / "out.bvh"
+    write_bvh(motion, path)
+    back = read_bvh(path, frame_count="error")
+    assert back.skeleton.names == gen.skeleton.names
+    assert back.skeleton.channels == gen.skeleton.channels
+    assert back.n_frames == motion.n_frames
+    np.testing.assert_allclose(back.values, motion.values, atol=1e-5)
+    # not predicted: the root position and the non-root position channels hold the template pose
+    template = gen.template.values[0]
+    pos_cols = gen.skeleton.position_columns[gen.skeleton.position_columns >= 0]
+    np.testing.assert_allclose(
+        back.values[:, pos_cols],
+        np.broadcast_to(template[pos_cols], (back.n_frames, pos_cols.size)),
+        atol=1e-5,
+    )
+
+
+def test_postprocess_smooths(checkpoint: Path) -> None:
+    gen = load_checkpoint(checkpoint)
+    audio = _speech(2.0)
+    jerk = {}
+    for pp in ("none", "paper", "savgol"):
+        m = euler_to_matrix_joints(
+            generate_motion(gen, audio, sr=SR, postprocess=pp).rotations_deg(), gen.skeleton.rotation_orders
+        )
+        jerk[pp] = geodesic_angle_deg(m[1:], m[:-1]).mean()  # mean frame-to-frame rotation
+    assert jerk["paper"] < jerk["none"] and jerk["savgol"] < jerk["none"]
+
+
+def test_silence_short_audio_and_other_rates(checkpoint: Path) -> None:
+    gen = load_checkpoint(checkpoint)
+    silence = generate_motion(gen, np.zeros(SR, dtype=np.float32), sr=SR)
+    assert np.isfinite(silence.values).all() and silence.n_frames == 1 + SR // gen.preset.features.hop_length
+    short = generate_motion(gen, _speech(0.1), sr=SR)
+    assert np.isfinite(short.values).all() and short.n_frames == 1 + 1600 // gen.preset.features.hop_length
+    at_44k = generate_motion(gen, _speech(1.0, 44100), sr=44100)
+    at_16k = generate_motion(gen, _speech(1.0), sr=SR)
+    assert at_44k.n_frames == at_16k.n_frames
+    stereo = generate_motion(gen, np.stack([_speech(1.0)] * 2, axis=1), sr=SR, postprocess="none")
+    np.testing.assert_allclose(
+        stereo.values, generate_motion(gen, _speech(1.0), sr=SR, postprocess="none").values, atol=1e-6
+    )
+    at_60 = generate_motion(gen, _speech(1.0), sr=SR, fps=60.0)
+    assert at_60.fps == pytest.approx(60.0) and at_60.n_frames == 61
+
+
+def test_bad_audio_and_options(checkpoint: Path) -> None:
+    gen = load_checkpoint(checkpoint)
+    with pytest.raises(InferError, match="0 samples"):
+        generate_motion(gen, np.zeros(0, dtype=np.float32), sr=SR)
+    with pytest.raises(InferError, match="non-finite"):
+        generate_motion(gen, np.full(1000, np.nan, dtype=np.float32), sr=SR)
+    with pytest.raises(InferError, match="shape"):
+        generate_motion(gen, np.zeros((2, 3, 4), dtype=np.float32), sr=SR)
+    with pytest.raises(InferError, match="postprocess"):
+        generate_motion(gen, _speech(0.5), sr=SR, postprocess="blur")  # type: ignore[arg-type]
+    with pytest.raises(InferError, match="fps"):
+        generate_motion(gen, _speech(0.5), sr=SR, fps=0.0)
+
+
+def test_bad_checkpoint_files(tmp_path: Path) -> None:
+    with pytest.raises(InferError, match="no such checkpoint"):
+        load_checkpoint(tmp_path / "missing.pt")
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(InferError, match="junk.pt"):
+        load_checkpoint(junk)
+    other = tmp_path / "other.pt"
+    torch.save({"weights": torch.zeros(3)}, other)
+    with pytest.raises(InferError, match="not a generator checkpoint"):
+        load_checkpoint(other)
+
+
+def test_generate_command(checkpoint: Path, tmp_path: Path) -> None:
+    wav = tmp_path / "speech.wav"
+    sf.write(wav, _speech(1.2, 22050), 22050)
+    out = tmp_path / "out" / "gesture.bvh"
+    assert (
+        cli.main(
+            ["generate", str(checkpoint), str(wav), "-o", str(out), "--fps", "30", "--postprocess", "savgol"]
+        )
+        == 0
+    )
+    motion = read_bvh(out, frame_count="error")
+    assert motion.fps == pytest.approx(30.0) and motion.n_frames == 1 + int(1.2 * 30 + 1e-9)
+
+
+def test_excluded_leg_joints_hold_the_template(tmp_path: Path) -> None:
+    data = write_tiny_dataset(tmp_path / "data", six_channels_everywhere=False)
+    result = train(data, tiny_preset(exclude_joints=LEG_JOINTS_PATTERN), tmp_path / "run", progress=False)
+    ckpt = torch.load(result.best_path, weights_only=True)
+    assert ckpt["excluded_joints"] == ["LeftUpLeg", "LeftLeg"]
+    assert "LeftLeg" not in ckpt["predicted_joints"] and "RightArm" in ckpt["predicted_joints"]
+    gen = load_checkpoint(result.best_path)
+    motion = generate_motion(gen, _speech(1.0), sr=SR)
+    legs = [gen.skeleton.joint_index(n) for n in ("LeftUpLeg", "LeftLeg")]
+    np.testing.assert_allclose(
+        motion.rotations_deg()[:, legs],
+        np.broadcast_to(gen.template.rotations_deg()[:, legs], (motion.n_frames, 2, 3)),
+        atol=1e-9,
+    )

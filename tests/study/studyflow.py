@@ -1,0 +1,143 @@
+"""A participant driven through the study app with Flask's test client, for the study tests."""
+
+from __future__ import annotations
+
+import json
+import re
+
+from sqlalchemy import func, select
+
+from study.db import get_session
+from study.models import AttentionResponse, Event, Participant, Rating, Trial
+
+CONFIG_RE = re.compile(r'<script id="trial-config" type="application/json">(.*?)</script>', re.S)
+CSRF_RE = re.compile(r'name="csrf_token" value="([^"]+)"')
+META_CSRF_RE = re.compile(r'<meta name="csrf-token" content="([^"]+)"')
+POSITIONS = ("left", "centre", "right")
+QUESTIONS = ("Q1", "Q2", "Q3")
+
+
+def answers(value: int = 4, **override: dict[str, int]) -> dict[str, dict[str, int]]:
+    """A full set of 9 answers, all `value` unless a position is overridden."""
+    out = {p: {q: value for q in QUESTIONS} for p in POSITIONS}
+    out.update(override)
+    return out
+
+
+def trial_config(html: str) -> dict:
+    match = CONFIG_RE.search(html)
+    assert match, "the trial page has no trial-config script"
+    return json.loads(match.group(1))
+
+
+def csrf(html: str) -> str:
+    match = CSRF_RE.search(html)
+    assert match, "no csrf_token field in the page"
+    return match.group(1)
+
+
+def row_counts(app) -> dict[str, int]:
+    """How many rows the tables a participant writes hold, and how many trials are submitted."""
+    with app.app_context():
+        s = get_session()
+        return {
+            "participants": s.scalar(select(func.count()).select_from(Participant)),
+            "ratings": s.scalar(select(func.count()).select_from(Rating)),
+            "submitted": s.scalar(select(func.count()).select_from(Trial).where(Trial.submitted_at.is_not(None))),
+            "attention": s.scalar(select(func.count()).select_from(AttentionResponse)),
+            "events": s.scalar(select(func.count()).select_from(Event)),
+        }
+
+
+class Walker:
+    """One participant's browser: a test client with its own cookie jar."""
+
+    def __init__(self, app, **params: str) -> None:
+        self.app = app
+        self.client = app.test_client()
+        self.params = params
+
+    def start(self, *, width: int = 1280, height: int = 800) -> str:
+        """Entry + consent; returns where the app redirects."""
+        page = self.client.get("/", query_string=self.params)
+        assert page.status_code == 200, page.text
+        r = self.client.post(
+            "/consent",
+            data={"csrf_token": csrf(page.text), "consent": "yes", "screen_width": width, "screen_height": height}
+            | self.params,
+        )
+        assert r.status_code == 302, r.text
+        return r.headers["Location"]
+
+    def public_id(self) -> str:
+        with self.client.session_transaction() as sess:
+            return sess["participant"]
+
+    def participant(self) -> Participant:
+        with self.app.app_context():
+            return get_session().scalars(select(Participant).where(Participant.public_id == self.public_id())).one()
+
+    def pass_sound_check(self) -> str:
+        page = self.client.get("/p/instructions")
+        beeps = self.participant().sound_check_beeps
+        r = self.client.post("/p/instructions", data={"csrf_token": csrf(page.text), "beeps": str(beeps)})
+        assert r.status_code == 302, r.text
+        return r.headers["Location"]
+
+    def open_trial(self, index: int) -> dict:
+        r = self.client.get(f"/p/trial/{index}")
+        assert r.status_code == 200, (r.status_code, r.headers.get("Location"))
+        return trial_config(r.text)
+
+    def token(self) -> str:
+        """The session's CSRF token, as every page carries it in <meta name="csrf-token">."""
+        page = self.client.get("/p/", follow_redirects=True)
+        match = META_CSRF_RE.search(page.text)
+        assert match, page.text
+        return match.group(1)
+
+    def submit(self, index: int, body: object, *, token: str | None = "session"):
+        """POST a trial's answers; token="session" fetches the valid token, None sends none."""
+        if token == "session":
+            token = self.token()
+        headers = {"X-CSRFToken": token} if token else {}
+        return self.client.post(f"/p/trial/{index}", json=body, headers=headers)
+
+    def answer_check(self, check_id: str, answer: int) -> str:
+        page = self.client.get(f"/p/check/{check_id}")
+        assert page.status_code == 200, page.status_code
+        r = self.client.post(f"/p/check/{check_id}", data={"csrf_token": csrf(page.text), "answer": str(answer)})
+        assert r.status_code == 302, r.text
+        return r.headers["Location"]
+
+    def complete(self, *, rating: int = 4, checks: dict[str, int] | None = None) -> str:
+        """Walk every step to the end page; `checks` gives attention-check answers (default: the right ones)."""
+        checks = checks if checks is not None else {"AC1": 2, "AC2": 6}
+        loc = self.start() if "participant" not in self._session() else "/p/"
+        for _ in range(100):
+            if loc == "/p/":
+                loc = self.client.get("/p/").headers["Location"]
+            elif loc == "/p/instructions":
+                loc = self.pass_sound_check()
+            elif loc.startswith("/p/trial/"):
+                index = int(loc.rsplit("/", 1)[1])
+                config = self.open_trial(index)
+                r = self.client.post(
+                    config["submit_url"],
+                    json={"answers": answers(rating), "response_time_ms": 2500},
+                    headers={"X-CSRFToken": config["csrf_token"]},
+                )
+                assert r.status_code == 200, r.text
+                loc = r.json["next_url"]
+            elif loc.startswith("/p/check/"):
+                check_id = loc.rsplit("/", 1)[1]
+                loc = self.answer_check(check_id, checks[check_id])
+            elif loc == "/p/end":
+                return loc
+            else:
+                raise AssertionError(f"unexpected step {loc}")
+        raise AssertionError("the flow did not reach the end page")
+
+    def _session(self) -> dict:
+        with self.client.session_transaction() as sess:
+            return dict(sess)

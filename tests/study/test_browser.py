@@ -1,0 +1,530 @@
+"""Browser tests of the trial player (static/js/trial.js) in Debian's chromium, driven by Playwright.
+
+Two parts: the player's BVH loading, checked joint by joint against a forward kinematics written here on every
+real file of ../shared/data/bvh, and whole participant sessions on the live study app of tests/study/conftest.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import mimetypes
+import re
+from collections.abc import Iterator
+from pathlib import Path
+from urllib.parse import urlparse
+
+import numpy as np
+import pytest
+import soundfile as sf
+from PIL import Image
+from scipy.spatial.transform import Rotation
+
+pytestmark = pytest.mark.browser
+
+REPO = Path(__file__).resolve().parents[2]
+CHROMIUM = Path("/usr/bin/chromium")
+THREE_DIR = REPO / "node_modules" / "three"
+ARTIFACTS = REPO / "test-artifacts"
+# Headless chromium on a machine without a GPU: WebGL through ANGLE's software rasteriser (SwiftShader).
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--use-gl=angle",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--autoplay-policy=no-user-gesture-required",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+VIEWPORT = {"width": 1280, "height": 900}
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[object]:
+    if not CHROMIUM.exists():
+        pytest.skip(f"{CHROMIUM} is absent: `make system-packages` installs Debian's chromium")
+    if not (THREE_DIR / "build" / "three.module.js").exists():
+        pytest.skip(
+            f"{THREE_DIR} is absent: `npm ci` (or `make node-env`) installs three.js from package-lock.json"
+        )
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        chromium = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        yield chromium
+        chromium.close()
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Part 1: the player's BVH loading, in a page served from the checkout by request interception (no server).
+
+HARNESS_ORIGIN = "http://player.test"
+HARNESS_HTML = """<!doctype html><html><head><meta charset="utf-8">
+<script type="importmap">{"imports": {"three": "/vendor/three/build/three.module.js",
+  "three/addons/": "/vendor/three/examples/jsm/"}}</script></head><body></body></html>"""
+
+# Pose every named joint at the given frames with the player's own Character (its mixer and its setTime).
+POSE_JS = """async ({text, source, frames}) => {
+  const { parseMotion, Character } = await import('/static/js/trial.js');
+  const motion = parseMotion(text, source);
+  const character = new Character(motion);
+  const joints = motion.bones.filter((bone) => bone.name !== '');
+  const frameTimeS = motion.nFrames > 1 ? motion.durationS / (motion.nFrames - 1) : 0;
+  const positions = frames.map((frame) => {
+    character.setTime(frame * frameTimeS);
+    return joints.map((bone) => bone.getWorldPosition(bone.position.clone()).toArray());
+  });
+  return { names: joints.map((bone) => bone.name), positions, nFrames: motion.nFrames, fps: motion.fps };
+}"""
+
+PARSE_ERROR_JS = """async ({text, source}) => {
+  const { parseMotion } = await import('/static/js/trial.js');
+  try { parseMotion(text, source); } catch (error) { return `${error.name}: ${error.message}`; }
+  return null;
+}"""
+
+
+def _serve_checkout(route) -> None:
+    """Answer the harness page's requests from the checkout: the page, /static/ and /vendor/three/."""
+    path = urlparse(route.request.url).path
+    if path == "/":
+        route.fulfill(status=200, content_type="text/html", body=HARNESS_HTML)
+        return
+    if path.startswith("/static/"):
+        file = REPO / "static" / path.removeprefix("/static/")
+    elif path.startswith("/vendor/three/"):
+        file = THREE_DIR / path.removeprefix("/vendor/three/")
+    else:
+        route.fulfill(status=404, body="not found")
+        return
+    if not file.is_file():
+        route.fulfill(status=404, body="not found")
+        return
+    kind = "text/javascript" if file.suffix == ".js" else mimetypes.guess_type(file.name)[0] or "text/plain"
+    route.fulfill(status=200, content_type=kind, body=file.read_bytes())
+
+
+@pytest.fixture(scope="module")
+def harness(browser) -> Iterator[object]:
+    context = browser.new_context()
+    page = context.new_page()
+    page.route(f"{HARNESS_ORIGIN}/**", _serve_checkout)
+    page.goto(f"{HARNESS_ORIGIN}/")
+    yield page
+    context.close()
+
+
+def reference_positions(text: str, frames: list[int]) -> tuple[list[str], np.ndarray]:
+    """World positions of every joint, (len(frames), J, 3), by BVH's rules as docs/player.md states them.
+
+    Rotation channels compose intrinsically in the joint's own channel order; position channels replace the
+    joint's offset on the axes they name. Written independently of the player, with scipy, as its oracle.
+    """
+    lines = text.splitlines()
+    names: list[str] = []
+    parents: list[int] = []
+    offsets: list[np.ndarray] = []
+    channels: list[list[str]] = []
+    stack: list[int | None] = []  # joint index per open brace, None inside an End Site
+    pending: int | None = None
+    motion_at = 0
+    for number, line in enumerate(lines):
+        tokens = line.split()
+        if not tokens:
+            continue
+        key = tokens[0].upper()
+        if key == "MOTION":
+            motion_at = number
+            break
+        if key in ("ROOT", "JOINT"):
+            parents.append(stack[-1] if stack else -1)
+            names.append(tokens[1])
+            offsets.append(np.zeros(3))
+            channels.append([])
+            pending = len(names) - 1
+        elif key == "END":
+            pending = None
+        elif key == "{":
+            stack.append(pending)
+        elif key == "}":
+            stack.pop()
+        elif key == "OFFSET" and stack[-1] is not None:
+            offsets[stack[-1]] = np.array([float(v) for v in tokens[1:4]])
+        elif key == "CHANNELS":
+            channels[stack[-1]] = tokens[2:]
+    time_line = next(i for i in range(motion_at, len(lines)) if lines[i].strip().startswith("Frame Time"))
+    rows = [line.split() for line in lines[time_line + 1 :] if line.strip()]
+    data = np.array(rows, dtype=np.float64)[frames]  # (F, C)
+    n = len(frames)
+    world_pos = np.zeros((n, len(names), 3))
+    world_rot: list[Rotation] = []
+    column = 0
+    for j, joint_channels in enumerate(channels):
+        local = np.repeat(offsets[j][None], n, axis=0)  # (F, 3)
+        order, angles = "", []
+        for channel in joint_channels:
+            axis = "XYZ".index(channel[0].upper())
+            if channel.endswith("position"):
+                local[:, axis] = data[:, column]
+            else:
+                order += channel[0].upper()
+                angles.append(data[:, column])
+            column += 1
+        rotation = Rotation.from_euler(order, np.stack(angles, axis=1), degrees=True) if order else None
+        if rotation is None:
+            rotation = Rotation.identity(n)
+        if parents[j] < 0:
+            world_pos[:, j] = local
+            world_rot.append(rotation)
+        else:
+            world_pos[:, j] = world_pos[:, parents[j]] + world_rot[parents[j]].apply(local)
+            world_rot.append(world_rot[parents[j]] * rotation)
+    return names, world_pos
+
+
+REAL_BVH = [
+    "01_01.bvh",  # CMU, ZYX everywhere, 120 fps
+    "10_kieks_0_96_96_1.bvh",  # 75 joints
+    "AV_8Walk_Meredith_HVHA_Rep1.bvh",
+    "biovision_example.bvh",  # tabs, blank lines, ZXY
+    "bvh_test2.bvh",  # CRLF, YXZ
+    "cmu_12_01_walk.bvh",
+    "dataset-1_bye_normal_001.bvh",  # 6 channels on every joint, repeating the offsets
+    "full_precision_frame_time.bvh",
+    "rest.bvh",  # a single frame
+    "rotation_first_root.bvh",  # root rotation before position, orders differ between joints
+]
+
+
+@pytest.mark.parametrize("name", REAL_BVH)
+def test_player_poses_real_bvh_files_like_forward_kinematics(
+    harness, shared_bvh_dir: Path, name: str
+) -> None:
+    text = (shared_bvh_dir / name).read_text()
+    n_frames = len(re.findall(r"^\s*-?[\d.]", text.split("MOTION", 1)[1], flags=re.MULTILINE))
+    frames = sorted({0, n_frames // 3, n_frames // 2, n_frames - 1})
+    shown = harness.evaluate(POSE_JS, {"text": text, "source": name, "frames": frames})
+    names, expected = reference_positions(text, frames)
+    assert shown["nFrames"] == n_frames
+    assert shown["names"] == names  # none of these files needs renaming
+    got = np.array(shown["positions"])  # (F, J, 3)
+    extent = np.ptp(expected.reshape(-1, 3), axis=0).max()
+    error = np.abs(got - expected).max()
+    assert error < 1e-4 * extent + 1e-4, (
+        f"{name}: joints off by up to {error:.4g} (figure extent {extent:.4g})"
+    )
+
+
+def test_position_channels_on_every_joint_replace_the_offsets(harness, shared_bvh_dir: Path) -> None:
+    # The Bandai-Namco file writes each offset again as position channels; adding them (BVHLoader's default)
+    # would put the hips at twice their height. Its OFFSET of Hips is 93.9915 and frame 0 repeats it.
+    name = "dataset-1_bye_normal_001.bvh"
+    shown = harness.evaluate(
+        POSE_JS, {"text": (shared_bvh_dir / name).read_text(), "source": name, "frames": [0]}
+    )
+    hips = shown["positions"][0][shown["names"].index("Hips")]
+    assert hips[1] == pytest.approx(93.9915, abs=1e-3)
+
+
+def _tiny_bvh(
+    *, names: tuple[str, str] = ("Hips", "Arm"), rows: list[str] | None = None, frames: int = 2
+) -> str:
+    rows = rows if rows is not None else ["0 90 0 0 0 0 0 0 0", "0 90 0 0 0 0 45 0 0"]
+    return (
+        f"HIERARCHY\nROOT {names[0]}\n{{\n  OFFSET 0 0 0\n"
+        "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
+        f"  JOINT {names[1]}\n  {{\n    OFFSET 10 0 0\n    CHANNELS 3 Zrotation Xrotation Yrotation\n"
+        "    End Site\n    {\n      OFFSET 20 0 0\n    }\n  }\n}\n"
+        f"MOTION\nFrames: {frames}\nFrame Time: 0.1\n" + "\n".join(rows) + "\n"
+    )
+
+
+def test_joint_names_that_three_reserves_still_animate(harness) -> None:
+    # "mixamorig:Arm" would bind no bone in three.js unless renamed; the End Site must swing with it.
+    text = _tiny_bvh(names=("mixamorig:Hips", "mixamorig:Arm"))
+    shown = harness.evaluate(POSE_JS, {"text": text, "source": "colons.bvh", "frames": [0, 1]})
+    assert shown["names"] == ["mixamorigHips", "mixamorigArm"]
+    names, expected = reference_positions(text, [0, 1])
+    np.testing.assert_allclose(np.array(shown["positions"]), expected, atol=1e-4)
+    assert expected[1, 1, 1] > expected[0, 1, 1] - 1e-9  # the root turns, so the arm's joint moves up
+
+
+BAD_BVH = [
+    (
+        _tiny_bvh(rows=["0 90 0 0 0 0 0 0 0", "0 90 0 0 0 0 45 0"]),
+        "bad.bvh:20: frame 1 has 8 values, the header declares 9 channels",
+    ),
+    (_tiny_bvh(frames=3), "bad.bvh: the header declares 3 frames and 2 frame rows follow"),
+    (_tiny_bvh(rows=["0 90 0 0 0 0 0 0 0", "0 90 0 0 0 0 abc 0 0"]), "bad.bvh:20: frame 1 holds a value"),
+    (_tiny_bvh(names=("Hips", "Hips")), 'bad.bvh:6: joint name "Hips" repeats the one on line 2'),
+    (
+        _tiny_bvh().replace(
+            "Zrotation Xrotation Yrotation\n    End", "Zrotation Xrotation Wrotation\n    End"
+        ),
+        'bad.bvh:9: unknown channel "Wrotation"',
+    ),
+    (_tiny_bvh().replace("CHANNELS 3", "CHANNELS 4"), "bad.bvh:9: CHANNELS declares 4 channels and names 3"),
+    (_tiny_bvh().replace("HIERARCHY", "HIERARCY"), "bad.bvh:1: expected HIERARCHY"),
+    (
+        _tiny_bvh().replace("Frame Time: 0.1", "Frame Time: 0"),
+        'bad.bvh:18: expected "Frame Time: seconds" above 0',
+    ),
+    (_tiny_bvh().split("MOTION")[0], "bad.bvh: the file ends inside the header"),
+]
+
+
+@pytest.mark.parametrize(("text", "message"), BAD_BVH)
+def test_bad_bvh_is_refused_naming_line_and_numbers(harness, text: str, message: str) -> None:
+    error = harness.evaluate(PARSE_ERROR_JS, {"text": text, "source": "bad.bvh"})
+    assert error is not None, "the player accepted a broken file"
+    assert error.startswith("MotionError: ")
+    assert message in error
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Part 2: participant sessions on the live study app.
+
+CONDITION_NAMES = ("original", "predicted", "mismatched")
+POSITIONS = ("left", "centre", "right")
+QUESTIONS = ("Q1", "Q2", "Q3")
+DEFINITION = json.loads((REPO / "study" / "definitions" / "paper.json").read_text())
+# Every frame, record the player's state; the player stamps each audio-clock reading with performance.now().
+SAMPLER_JS = """
+window.__samples = [];
+const sample = () => {
+  const state = window.trialState;
+  if (state && state.loaded) window.__samples.push(state);
+  requestAnimationFrame(sample);
+};
+requestAnimationFrame(sample);
+"""
+# Scene background of the viewports (STAGE_STYLE.background in trial.js); figure pixels are far from it.
+STAGE_BACKGROUND_RGB = np.array([0xE4, 0xE4, 0xE2])
+
+
+def expected_rating(trial_index: int, position: str, question: str) -> int:
+    """The answer the test gives: every value 1..7 occurs, and each answer is tied to its trial and slot."""
+    return 1 + (trial_index * 9 + POSITIONS.index(position) * 3 + QUESTIONS.index(question)) % 7
+
+
+def count_beeps(wav_bytes: bytes) -> int:
+    """Listen to the sound check: the number of tone bursts (10 ms frames louder than a tenth of the peak)."""
+    signal, sr = sf.read(io.BytesIO(wav_bytes))
+    frame_n = sr // 100
+    n_frames = len(signal) // frame_n
+    energy = np.abs(signal[: n_frames * frame_n]).reshape(n_frames, frame_n).max(axis=1)  # (frames,)
+    loud = energy > 0.1 * energy.max()
+    return int(np.count_nonzero(loud[1:] & ~loud[:-1]) + int(loud[0]))
+
+
+def figure_pixels(png: bytes) -> tuple[np.ndarray, list[int]]:
+    """The canvas screenshot as (H, W, 3) and, per third (left, centre, right), its figure pixels."""
+    rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(np.int16)
+    figure = np.abs(rgb - STAGE_BACKGROUND_RGB).max(axis=2) > 80  # (H, W); the grid lines stay below this
+    thirds = np.array_split(np.arange(rgb.shape[1]), 3)
+    return rgb, [int(figure[:, columns].sum()) for columns in thirds]
+
+
+def start_participant(context, base_url: str):
+    """Entry, consent, instructions and the sound check (counted from its WAV); returns trial 0's page."""
+    page = context.new_page()
+    page.goto(f"{base_url}/")
+    page.check("input[name=consent]")
+    with page.expect_navigation():
+        page.click("#consent-form button[type=submit]")
+    assert "/p/instructions" in page.url
+    wav = page.request.get(f"{base_url}/p/sound-check.wav")
+    assert wav.ok
+    page.fill("#beeps", str(count_beeps(wav.body())))
+    with page.expect_navigation():
+        page.click("form button[type=submit]")
+    assert page.url.endswith("/p/trial/0"), page.url
+    return page
+
+
+def participant_id(context, app) -> str:
+    """The study's participant id from the browser's session cookie (signed by the app)."""
+    cookie = next(c for c in context.cookies() if c["name"] == app.config["SESSION_COOKIE_NAME"])
+    return app.session_interface.get_signing_serializer(app).loads(cookie["value"])["participant"]
+
+
+def radios_state(page) -> tuple[int, int]:
+    """(number of rating radios, number of them disabled)."""
+    return page.eval_on_selector_all(
+        "fieldset.rating input[type=radio]",
+        "inputs => [inputs.length, inputs.filter((i) => i.disabled).length]",
+    )
+
+
+def answer_with_mouse(page, trial_index: int, *, skip: tuple[str, str] | None = None) -> None:
+    for position in POSITIONS:
+        for question in QUESTIONS:
+            if (position, question) == skip:
+                continue
+            group = f'fieldset[data-position="{position}"][data-question="{question}"]'
+            page.click(
+                f'{group} label:has(input[value="{expected_rating(trial_index, position, question)}"])'
+            )
+
+
+def answer_with_keyboard(page, trial_index: int) -> None:
+    """Space checks the focused radio, ArrowRight moves the choice along the scale (native radio groups)."""
+    for position in POSITIONS:
+        for question in QUESTIONS:
+            group = f'fieldset[data-position="{position}"][data-question="{question}"]'
+            page.focus(f'{group} input[value="1"]')
+            page.keyboard.press("Space")
+            for _ in range(expected_rating(trial_index, position, question) - 1):
+                page.keyboard.press("ArrowRight")
+            assert page.eval_on_selector(f"{group} input:checked", "i => i.value") == str(
+                expected_rating(trial_index, position, question)
+            )
+
+
+def check_sync(samples: list[dict], where: str) -> None:
+    """Every drawn frame posed every mixer at the audio time, and the audio time ran with real time."""
+    frames = {s["frames"]: s for s in samples}  # one per drawn frame
+    playing = [s for s in frames.values() if 0 < s["audioTime"] and not s["ended"]]
+    assert len(playing) >= 3, f"{where}: only {len(playing)} frames drawn during playback"
+    for s in frames.values():
+        off = max(abs(m - s["audioTime"]) for m in s["mixerTimes"])
+        assert off < 1e-6, (
+            f"{where}: frame {s['frames']} has mixers {s['mixerTimes']} at audio {s['audioTime']}"
+        )
+    audio = np.array([s["audioTime"] for s in playing])
+    wall_s = np.array([s["clockReadMs"] for s in playing]) / 1000
+    assert np.all(np.diff(audio) >= 0), f"{where}: the audio clock went backwards"
+    # The audio clock runs at real speed. Not to the millisecond: on a loaded machine the audio thread falls
+    # behind (the sound itself is late then, and the motion with it, which is the point of following the audio).
+    rate = (audio[-1] - audio[0]) / (wall_s[-1] - wall_s[0])
+    assert 0.8 < rate < 1.2, f"{where}: the audio clock ran at {rate:.2f} x real time"
+    lag = (wall_s - wall_s[0]) - (audio - audio[0])
+    assert np.abs(lag).max() < 0.3, (
+        f"{where}: the audio clock strayed {np.abs(lag).max():.3f} s from real time"
+    )
+
+
+def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
+    browser, live_server, stimuli_dir: Path, tmp_path: Path
+) -> None:
+    ARTIFACTS.mkdir(exist_ok=True)
+    manifest = json.loads((stimuli_dir / "manifest.json").read_text())
+    duration_s = {u["utterance"]: u["duration_s"] for u in manifest["utterances"]}
+    stimulus_files = [Path(s["path"]).name for s in manifest["stimuli"]]
+    checks = {c["id"]: c["answer"] for c in DEFINITION["attention_checks"]}
+    live_server.app.config["SESSION_REFRESH_EACH_REQUEST"] = False  # DEV-ONLY
+    context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT)
+    context.add_init_script(SAMPLER_JS)
+    page = start_participant(context, live_server.url)
+    ended_audio_s: dict[int, float] = {}
+    previous_prefetch = None
+    trial_index = 0
+    while True:
+        if "/p/check/" in page.url:
+            check_id = page.url.rsplit("/", 1)[1]
+            page.click(f'label:has(input[name=answer][value="{checks[check_id]}"])')
+            with page.expect_navigation():
+                page.click("form button[type=submit]")
+            previous_prefetch = None
+            continue
+        if page.url.endswith("/p/end"):
+            break
+        assert page.url.endswith(f"/p/trial/{trial_index}"), page.url
+        where = f"trial {trial_index}"
+        html = page.content()
+        assert not [w for w in (*CONDITION_NAMES, *stimulus_files) if w in html], (
+            f"{where}: the page names a condition"
+        )
+        config = json.loads(page.text_content("#trial-config"))
+        page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)
+        assert radios_state(page) == [63, 63], f"{where}: ratings unlocked before playback"
+        assert page.is_disabled("#submit")
+        if previous_prefetch is not None:
+            # Prefetched on the previous page: this page's four files come from the HTTP cache.
+            assert [config["audio_url"], *config["motion_urls"]] == [
+                previous_prefetch["audio_url"],
+                *previous_prefetch["motion_urls"],
+            ]
+            sizes = page.evaluate(
+                """(urls) => urls.map((url) => performance.getEntriesByName(new URL(url, location.href).href)
+                  .map((entry) => entry.transferSize)).flat()""",
+                [config["audio_url"], *config["motion_urls"]],
+            )
+            assert sizes == [0, 0, 0, 0], (
+                f"{where}: transfer sizes {sizes}, expected all four from the HTTP cache (a session cookie that"
+                " changes on every response, with Vary: Cookie, makes every prefetch a miss)"
+            )
+        previous_prefetch = config["prefetch"]
+        if trial_index == 0:
+            # Also warms up the screenshot machinery, whose first call takes seconds, longer than a clip.
+            page.screenshot(path=ARTIFACTS / "trial-before-play.png", full_page=True)
+            stage_box = page.locator("#stage").bounding_box()
+            page.screenshot(clip=stage_box)
+        if trial_index == 1:
+            page.focus("#play")
+            page.keyboard.press("Enter")
+        else:
+            page.click("#play")
+        if trial_index == 0:
+            page.wait_for_function("window.trialState.audioTime > 0.3", timeout=10_000)
+            first = page.screenshot(clip=stage_box)
+            t_first = page.evaluate("window.trialState.audioTime")
+            assert radios_state(page) == [63, 63], f"{where}: ratings unlocked during the first playback"
+            page.wait_for_function(f"window.trialState.audioTime > {t_first + 0.5}", timeout=10_000)
+            second = page.screenshot(clip=stage_box)
+            page.screenshot(path=ARTIFACTS / "trial-playing.png", full_page=True)
+            rgb_a, counts_a = figure_pixels(first)
+            rgb_b, counts_b = figure_pixels(second)
+            assert min(counts_a) > 500 and min(counts_b) > 500, (
+                f"figure pixels per third: {counts_a}, {counts_b}"
+            )
+            changed = np.abs(rgb_a - rgb_b).max(axis=2) > 40
+            moved = [int(changed[:, cols].sum()) for cols in np.array_split(np.arange(changed.shape[1]), 3)]
+            assert min(moved) > 200, f"pixels changed per third between the two times: {moved}"
+        page.wait_for_function("window.trialState.ended", timeout=20_000)
+        assert radios_state(page) == [63, 0], f"{where}: ratings still locked after the end"
+        assert page.is_enabled("#submit")
+        samples = page.evaluate("window.__samples")
+        check_sync(samples, where)
+        ended_audio_s[trial_index] = page.evaluate("window.trialState.audioTime")
+        if trial_index == 1:
+            answer_with_keyboard(page, trial_index)
+        else:
+            answer_with_mouse(page, trial_index, skip=("centre", "Q2") if trial_index == 0 else None)
+        if trial_index == 0:
+            page.click("#submit")
+            assert page.text_content("#status") == config["text"]["answer_all"]
+            focused = page.evaluate("[document.activeElement.name, document.activeElement.type]")
+            assert focused == ["centre-Q2", "radio"]
+            answer_with_mouse(page, trial_index)
+            page.screenshot(path=ARTIFACTS / "trial-answered.png", full_page=True)
+        with page.expect_navigation():
+            page.click("#submit")
+        trial_index += 1
+
+    assert trial_index == DEFINITION["n_trials"]
+    assert page.text_content("#completion-code") == DEFINITION["completion"]["code"]
+    pid = participant_id(context, live_server.app)
+    context.close()
+
+    out = tmp_path / "ratings.csv"
+    # `flask --app study export OUT.csv`, as the researcher runs it (the flask command pushes an app context).
+    with live_server.app.app_context():
+        result = live_server.app.test_cli_runner().invoke(args=["export", str(out)])
+    assert result.exit_code == 0, result.output
+    rows = [r for r in csv.DictReader(out.open(newline="")) if r["participant_id"] == pid]
+    assert len(rows) == 135
+    got = {(int(r["trial_index"]), r["position"], r["question"]): int(r["rating"]) for r in rows}
+    assert got == {
+        (i, p, q): expected_rating(i, p, q) for i in range(15) for p in POSITIONS for q in QUESTIONS
+    }
+    assert {r["excluded"] for r in rows} == {"false"}
+    assert all(int(r["response_time_ms"]) > 0 for r in rows)
+    # The sound each trial played was its utterance's: it ended at that utterance's duration.
+    utterance = {int(r["trial_index"]): r["utterance_id"] for r in rows}
+    for i, t_end in ended_audio_s.items():
+        assert t_end == pytest.approx(duration_s[utterance[i]], abs=1e-3), f"trial {i}"

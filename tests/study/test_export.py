@@ -1,0 +1,142 @@
+"""The export contract of docs/export.md pinned: exact columns in order, 135 rows per complete participant, the
+`ratings_export` view, and the CLI commands (init-db, load-stimuli, export, set-researcher-password) via `runner`.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections import Counter
+from datetime import datetime
+
+from conftest import write_stimulus_folder
+from sqlalchemy import select, text
+from studyflow import Walker
+
+from study.db import get_session, study_db
+from study.export import EXPORT_COLUMNS
+from study.models import Participant, Researcher, Stimulus, Trial, TrialSlot
+
+CONTRACT_COLUMNS = [
+    "participant_id", "list_id", "trial_index", "utterance_id", "position", "condition", "question", "rating",
+    "response_time_ms", "submitted_at", "excluded",
+]  # fmt: skip
+
+
+def test_export_columns_are_the_documented_contract():
+    assert list(EXPORT_COLUMNS) == CONTRACT_COLUMNS
+
+
+def test_view_has_exactly_the_export_columns(app):
+    with app.app_context(), study_db().engine.connect() as conn:
+        result = conn.execute(text("SELECT * FROM ratings_export"))
+        assert list(result.keys()) == CONTRACT_COLUMNS
+
+
+def test_export_csv_holds_135_rows_per_complete_participant(app, runner, tmp_path):
+    done = [Walker(app), Walker(app)]
+    for w in done:
+        w.complete(rating=6)
+    partial = Walker(app)
+    partial.start()
+    partial.pass_sound_check()
+    assert partial.submit(0, {"answers": {p: {q: 2 for q in ("Q1", "Q2", "Q3")} for p in ("left", "centre", "right")},
+                              "response_time_ms": 3}).status_code == 200  # fmt: skip
+    out = tmp_path / "ratings.csv"
+    result = runner.invoke(args=["export", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "wrote 279 rows" in result.output
+    with out.open(encoding="utf-8", newline="") as f:
+        reader = csv.DictReader(f)
+        assert reader.fieldnames == CONTRACT_COLUMNS
+        rows = list(reader)
+    per_participant = Counter(r["participant_id"] for r in rows)
+    complete_ids = {w.public_id() for w in done}
+    assert {pid: n for pid, n in per_participant.items() if pid in complete_ids} == {pid: 135 for pid in complete_ids}
+    assert per_participant[partial.public_id()] == 9
+    for r in rows:
+        assert r["position"] in {"left", "centre", "right"}
+        assert r["condition"] in {"original", "predicted", "mismatched"}
+        assert r["question"] in {"Q1", "Q2", "Q3"} and 1 <= int(r["rating"]) <= 7
+        assert r["submitted_at"].endswith("Z") and datetime.fromisoformat(r["submitted_at"])
+        assert r["excluded"] == ("false" if r["participant_id"] in complete_ids else "true")
+    # each complete participant rated each condition 45 times (15 trials x 3 questions)
+    for pid in complete_ids:
+        mine = [r for r in rows if r["participant_id"] == pid]
+        assert Counter(r["condition"] for r in mine) == {"original": 45, "predicted": 45, "mismatched": 45}
+        assert sorted({int(r["trial_index"]) for r in mine}) == list(range(15))
+    dictionary = (tmp_path / "ratings.dictionary.md").read_text()
+    assert "| participant_id | string |" in dictionary and "ジェスチャは自然だと思いますか？" in dictionary
+
+
+def test_export_condition_is_what_was_shown_at_that_position(app):
+    w = Walker(app)
+    w.complete()
+    with app.app_context():
+        s = get_session()
+        shown = {
+            (trial_index, position): condition
+            for trial_index, position, condition in s.execute(
+                select(Trial.trial_index, TrialSlot.position, Stimulus.condition)
+                .join(TrialSlot, TrialSlot.trial_pk == Trial.id)
+                .join(Stimulus, Stimulus.id == TrialSlot.stimulus_pk)
+                .join(Participant)
+                .where(Participant.public_id == w.public_id())
+            )
+        }
+        from study.export import export_rows
+
+        exported = {(r["trial_index"], r["position"]): r["condition"] for r in export_rows()}
+    assert exported == shown and len(shown) == 45
+
+
+def test_cli_init_db_load_stimuli_and_password(tmp_path, stimuli_dir, monkeypatch):
+    from study import create_app
+
+    app = create_app({"TESTING": True, "DATABASE_URL": f"sqlite:///{tmp_path / 'cli.db'}"})
+    runner = app.test_cli_runner()
+    assert runner.invoke(args=["init-db"]).exit_code == 0
+    manifest = stimuli_dir / "manifest.json"
+    first = runner.invoke(args=["load-stimuli", str(manifest)])
+    assert first.exit_code == 0 and "all sha256 verified" in first.output
+    again = runner.invoke(args=["load-stimuli", str(manifest)])
+    assert again.exit_code == 0 and "nothing changed" in again.output
+    other = write_stimulus_folder(tmp_path / "other", study_id="other")
+    refused = runner.invoke(args=["load-stimuli", str(other)])
+    assert refused.exit_code != 0 and "refusing to load 'other'" in refused.output
+    missing = runner.invoke(args=["load-stimuli", str(tmp_path / "nope.json")])
+    assert missing.exit_code != 0 and "no such manifest file" in missing.output
+    monkeypatch.setenv("STUDY_RESEARCHER_PASSWORD", "from the environment")
+    stored = runner.invoke(args=["set-researcher-password", "--username", "lab"])
+    assert stored.exit_code == 0, stored.output
+    monkeypatch.delenv("STUDY_RESEARCHER_PASSWORD")
+    prompted = runner.invoke(args=["set-researcher-password"], input="typed password 1\ntyped password 1\n")
+    assert prompted.exit_code == 0, prompted.output
+    short = runner.invoke(args=["set-researcher-password"], input="short\nshort\n")
+    assert short.exit_code != 0 and "at least 12 characters" in short.output
+    with app.app_context():
+        users = {r.username: r.password_hash for r in get_session().scalars(select(Researcher))}
+    assert set(users) == {"lab", "researcher"}
+    assert all("from the environment" not in h and h.startswith("scrypt:") for h in users.values())
+    out = tmp_path / "empty.csv"
+    assert runner.invoke(args=["export", str(out)]).exit_code == 0
+    assert out.read_text().strip() == ",".join(CONTRACT_COLUMNS)
+    app.extensions["study_db"].engine.dispose()
+
+
+def test_definition_from_environment_is_validated(tmp_path, stimuli_dir, monkeypatch):
+    import json
+
+    from study import create_app
+    from study.definition import DEFAULT_DEFINITION
+
+    bad = json.loads(DEFAULT_DEFINITION.read_text())
+    bad["design"] = "Z"
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(bad))
+    monkeypatch.setenv("STUDY_DEFINITION", str(path))
+    app = create_app({"TESTING": True, "DATABASE_URL": f"sqlite:///{tmp_path / 'd.db'}"})
+    runner = app.test_cli_runner()
+    runner.invoke(args=["init-db"])
+    result = runner.invoke(args=["load-stimuli", str(stimuli_dir / "manifest.json")])
+    assert result.exit_code != 0 and f"{path}: design: must be one of ['A', 'B', 'C'], got 'Z'" in result.output
+    app.extensions["study_db"].engine.dispose()
