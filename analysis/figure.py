@@ -5,6 +5,7 @@ Drawn from analysis.results.StudyResults; written by analysis/report.py as figur
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -40,8 +41,8 @@ def draw_figure(results: StudyResults, *, width_in: float | None = None) -> plt.
     questions = list(results.questions)
     k = len(conditions)
     bar_w = 0.8 / k
-    width_in = width_in or max(4.5, 1.1 + len(questions) * (0.45 * k + 0.5))
-    fig, ax = plt.subplots(figsize=(width_in, 4.2), layout="constrained")
+    width_in = width_in or max(5.5, 1.1 + len(questions) * (0.45 * k + 0.5))
+    fig, ax = plt.subplots(figsize=(width_in, 4.6), layout="constrained")
     step = (RATING_MAX - RATING_MIN) * 0.055  # vertical space per bracket
     top = float(RATING_MAX)
     for qi, q in enumerate(questions):
@@ -95,14 +96,14 @@ def draw_figure(results: StudyResults, *, width_in: float | None = None) -> plt.
     ax.spines[["top", "right"]].set_visible(False)
     ax.legend(frameon=False, ncols=k, loc="upper center", bbox_to_anchor=(0.5, -0.08), fontsize=9)
     n = results.ratings.n_participants
-    fig.suptitle(
-        f"n = {n} participants. Error bars: {ERROR_BARS}.\n"
+    sentences = (
+        f"n = {n} participants. Error bars: {ERROR_BARS}.",
         f"Brackets: {BRACKETS}; * p < .05, ** p < .01, *** p < .001.",
-        fontsize=7.5,
-        y=0.02,
-        va="bottom",
     )
-    fig.get_layout_engine().set(rect=(0, 0.08, 1, 0.92))
+    # about 16 characters of 7.5 pt text per inch of width
+    lines = [line for s in sentences for line in textwrap.wrap(s, width=int(width_in * 16))]
+    fig.suptitle("\n".join(lines), fontsize=7.5, y=0.01, va="bottom")
+    fig.get_layout_engine().set(rect=(0, 0.02 + 0.035 * len(lines), 1, 0.98 - 0.035 * len(lines)))
     return fig
 
 

@@ -43,8 +43,8 @@ class RatingsError(ValueError):
 class Ratings:
     """A validated export: `data` holds the included participants' rows only.
 
-    data columns: participant_id (str), trial_index (int), utterance_id (str), position (str),
-    condition (ordered categorical, analysis order), question (str), rating (int 1..7).
+    data columns: participant_id, utterance_id, position, question (categoricals of their texts),
+    trial_index (int), condition (ordered categorical in analysis order), rating (int 1..7).
     """
 
     data: pd.DataFrame
@@ -96,12 +96,21 @@ def read_ratings_db(
 
     if not view.isidentifier():
         raise RatingsError(f"view name {view!r} is not a plain SQL identifier")
-    engine = create_engine(url)
-    query = f"SELECT * FROM {view} ORDER BY participant_id, trial_index, position, question"
+    try:
+        engine = create_engine(url)
+    except (SQLAlchemyError, ValueError, ImportError) as exc:
+        # the URL may hold a password: name only its scheme
+        scheme = url.split("://", 1)[0]
+        raise RatingsError(f"cannot open a {scheme}:// database: {exc.__class__.__name__}: {exc}") from None
+    # the study's export sorts the same way, so "row N" here is line N + 1 of its CSV
+    query = (
+        f"SELECT * FROM {view} ORDER BY participant_id, trial_index,"
+        " CASE position WHEN 'left' THEN 0 WHEN 'centre' THEN 1 ELSE 2 END, question"
+    )
     try:
         with engine.connect() as conn:
             raw = pd.read_sql(text(query), conn)
-    except SQLAlchemyError as exc:
+    except (SQLAlchemyError, pd.errors.DatabaseError) as exc:
         raise RatingsError(
             f"{engine.url.render_as_string(hide_password=True)}: cannot read view {view}: "
             f"{exc.__class__.__name__}: {str(exc).splitlines()[0]}"
@@ -238,10 +247,12 @@ def validate_ratings(
     excluded_rows = np.bincount(pcode, weights=excluded, minlength=n_people)
     mixed = (excluded_rows > 0) & (excluded_rows < rows_per_person)
     if mixed.any():
-        first = int(np.flatnonzero(mixed[pcode])[0])
+        rows = np.flatnonzero(pcode == np.flatnonzero(mixed)[0])
+        first, other = int(rows[0]), int(rows[np.flatnonzero(excluded[rows] != excluded[rows[0]])[0]])
+        state = "excluded" if excluded[other] else "not excluded"
         raise RatingsError(
-            f"{locate(first)}: participant {cols['participant_id'].text_at(first)} is marked excluded on "
-            "some rows and not on others; exclusion is per participant"
+            f"{locate(other)}: participant {cols['participant_id'].text_at(other)} is marked {state} here "
+            f"but not at {locate(first)}; exclusion is per participant"
         )
     # one integer per (participant, trial, position, question): an answer given twice repeats it
     tcode, tvalues = pd.factorize(trial_index)

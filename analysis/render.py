@@ -73,8 +73,8 @@ def oneway_sentence(row: pd.Series) -> str:
 def t_sentence(row: pd.Series) -> str:
     return (
         f"{row['a']} vs {row['b']}: M_diff = {row['mean_diff']:.2f}, 95 % CI [{row['ci_low']:.2f}, "
-        f"{row['ci_high']:.2f}], t({fmt_df(row['df'])}) = {row['t']:.2f}, {p_clause(row['p_bonf'], 'p_bonf')}, "
-        f"d_z = {row['dz']:.2f}"
+        f"{row['ci_high']:.2f}], t({fmt_df(row['df'])}) = {row['t']:.2f}, "
+        f"{p_clause(row['p_bonf'], 'p_bonf')}, d_z = {row['dz']:.2f}"
     )
 
 
@@ -129,8 +129,8 @@ def _question_blocks(q: str, qr: QuestionResults) -> list[Block]:
             "p",
             f"Treating each of the {int(qr.oneway_anova.iloc[0]['n'])} ratings as an independent observation "
             f"(as the paper's analysis does): {oneway_sentence(qr.oneway_anova.iloc[0])}. This ignores that "
-            "each participant gave many ratings, so its df and p overstate the evidence; the repeated-measures "
-            "analysis above is the one to report.",
+            "each participant gave many ratings, so its df and p overstate the evidence; the "
+            "repeated-measures analysis above is the one to report.",
         ),
         Block("table", table=qr.oneway_anova.drop(columns="design")),
         Block(
@@ -183,12 +183,12 @@ def report_blocks(results: StudyResults, *, figure: str = "figure.png") -> list[
                 "Design: within subjects; every participant rated every condition "
                 f"({', '.join(r.conditions)}) on every question ({', '.join(r.questions)}).",
                 f"Participants analysed: n = {r.n_participants}; {excluded}.",
-                "Primary analysis: repeated-measures one-way ANOVA per question on the participant x condition "
-                "mean ratings, Mauchly's test and Greenhouse-Geisser correction, generalised eta squared; "
-                "paired t-tests between all pairs of conditions, Bonferroni-corrected, with d_z.",
+                "Primary analysis: repeated-measures one-way ANOVA per question on the participant x "
+                "condition mean ratings, Mauchly's test and Greenhouse-Geisser correction, generalised eta "
+                "squared; paired t-tests between all pairs of conditions, Bonferroni-corrected, with d_z.",
                 "Robustness: Friedman test and Wilcoxon signed-rank tests (Bonferroni) on the same means.",
-                "The paper's analysis (between-subjects one-way ANOVA on all ratings) is shown, labelled, for "
-                "comparison only.",
+                "The paper's analysis (between-subjects one-way ANOVA on all ratings) is shown, labelled, "
+                "for comparison only.",
                 f"Computed with engine '{results.engine}' for the ANOVA and paired t-tests.",
             ),
         ),

@@ -85,8 +85,8 @@ def run_report(args: argparse.Namespace) -> int:
     paths = write_report(results, args.out)
     excluded = len(ratings.excluded_participants)
     print(
-        f"{ratings.n_participants} participants analysed, {excluded} excluded ({ratings.n_rows_excluded} rows); "
-        f"report in {paths['report.md'].parent}"
+        f"{ratings.n_participants} participants analysed, {excluded} excluded "
+        f"({ratings.n_rows_excluded} rows); report in {paths['report.md'].parent}"
     )
     return 0
 

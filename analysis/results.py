@@ -78,16 +78,17 @@ def analyse_question(
     long: pd.DataFrame, *, question: str, engine: stats.Engine = "pingouin", ordinal: bool = False
 ) -> QuestionResults:
     """All tables for one question's rows (columns participant_id, condition, rating[, utterance_id])."""
+    means = stats.participant_means(long)
     return QuestionResults(
         question=question,
-        descriptives=stats.descriptives(long, unit="participant"),
+        descriptives=stats.descriptives(long, unit="participant", means=means),
         descriptives_ratings=stats.descriptives(long, unit="rating"),
         oneway_anova=stats.oneway_anova(long),
         pairwise_between=stats.pairwise_between(long, pooled_sd=True),
-        rm_anova=stats.rm_anova(long, engine=engine),
-        pairwise_t=stats.pairwise_t(long, engine=engine),
-        friedman=stats.friedman(long),
-        wilcoxon=stats.wilcoxon(long),
+        rm_anova=stats.rm_anova(long, engine=engine, means=means),
+        pairwise_t=stats.pairwise_t(long, engine=engine, means=means),
+        friedman=stats.friedman(long, means=means),
+        wilcoxon=stats.wilcoxon(long, means=means),
         ordinal=ordinal_model(long) if ordinal else None,
     )
 

@@ -5,8 +5,11 @@ Feeds the tests and bench/analysis.py, and lets a researcher rehearse the analys
 
 from __future__ import annotations
 
+import argparse
+import json
 from dataclasses import asdict, dataclass, replace
 from datetime import UTC, datetime
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -89,6 +92,18 @@ class SimulationConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    @classmethod
+    def from_dict(cls, values: dict) -> SimulationConfig:
+        """Inverse of to_dict, also for its JSON form (lists back to tuples)."""
+        values = dict(values)
+        if "conditions" in values:
+            values["conditions"] = tuple(values["conditions"])
+        if "effects" in values:
+            values["effects"] = tuple(
+                (str(q), tuple(float(v) for v in shifts)) for q, shifts in values["effects"]
+            )
+        return cls(**values)
+
 
 def no_effect(config: SimulationConfig | None = None) -> SimulationConfig:
     """The same study (by default SimulationConfig()) with every condition effect set to zero."""
@@ -166,3 +181,39 @@ def simulate_study(config: SimulationConfig) -> pd.DataFrame:
     )
     table = table.sort_values(["participant_id", "trial_index"], kind="stable").reset_index(drop=True)
     return table[list(EXPORT_COLUMNS)]
+
+
+def write_simulated_export(config: SimulationConfig, path: Path) -> tuple[Path, Path]:
+    """Write the simulated export CSV and, beside it, the config that made it (<name>.config.json)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    simulate_study(config).to_csv(path, index=False)
+    config_path = path.with_suffix(".config.json")
+    config_path.write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+    return path, config_path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m analysis.simulate", description="Write a simulated ratings export (docs/export.md)."
+    )
+    parser.add_argument("out", type=Path, help="CSV to write; the config goes beside it as .config.json")
+    parser.add_argument("--participants", type=int, default=20)
+    parser.add_argument("--trials", type=int, default=15)
+    parser.add_argument("--excluded", type=int, default=0, help="participants marked excluded")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-effect", action="store_true", help="every condition effect zero")
+    args = parser.parse_args(argv)
+    try:
+        config = SimulationConfig(
+            n_participants=args.participants, n_trials=args.trials, n_excluded=args.excluded, seed=args.seed
+        )
+    except SimulationError as exc:
+        parser.error(str(exc))
+    config = no_effect(config) if args.no_effect else config
+    csv_path, config_path = write_simulated_export(config, args.out)
+    print(f"wrote {csv_path} ({config.n_participants} participants) and {config_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,6 +1,7 @@
 """The study's statistics: long ratings of one question in, tidy DataFrames out.
 
 Sits between analysis.ratings (validated export rows) and analysis.results (every question, every table).
+The within-subject functions take means=participant_means(long) to skip recomputing the means.
 """
 
 from __future__ import annotations
@@ -22,6 +23,21 @@ class StatsError(ValueError):
     """The data cannot be analysed as asked (missing cells, one condition, zero variance)."""
 
 
+def _codes(values: pd.Series) -> tuple[np.ndarray, list[str]]:
+    """Integer codes (-1 for missing) and the label of each code; categoricals need no hashing."""
+    if isinstance(values.dtype, pd.CategoricalDtype):
+        return values.cat.codes.to_numpy(), [str(c) for c in values.cat.categories]
+    codes, uniques = pd.factorize(values)
+    return codes, [str(u) for u in uniques]
+
+
+def _present(values: pd.Series) -> list[str]:
+    """The distinct labels in `values`, in code order (order of appearance unless categorical)."""
+    codes, labels = _codes(values)
+    used = np.bincount(codes[codes >= 0], minlength=len(labels)) > 0
+    return [label for label, u in zip(labels, used, strict=True) if u]
+
+
 def order_conditions(values: pd.Series) -> list[str]:
     """The analysis order of the conditions in `values`.
 
@@ -29,8 +45,7 @@ def order_conditions(values: pd.Series) -> list[str]:
     original, predicted, mismatched come first, then any other condition in order of appearance.
     """
     if isinstance(values.dtype, pd.CategoricalDtype) and values.dtype.ordered:
-        present = set(values.dropna().unique())
-        return [str(c) for c in values.dtype.categories if c in present]
+        return _present(values)
     seen = [str(c) for c in pd.unique(values.dropna())]
     known = [c for c in DEFAULT_CONDITION_ORDER if c in seen]
     return known + [c for c in seen if c not in DEFAULT_CONDITION_ORDER]
@@ -38,10 +53,10 @@ def order_conditions(values: pd.Series) -> list[str]:
 
 def _check_one_question(long: pd.DataFrame) -> None:
     if "question" in long.columns:
-        questions = pd.unique(long["question"])
+        questions = _present(long["question"])
         if len(questions) > 1:
             raise StatsError(
-                f"the rows hold {len(questions)} questions ({', '.join(map(str, questions[:5]))}); "
+                f"the rows hold {len(questions)} questions ({', '.join(questions[:5])}); "
                 "pass one question's rows (e.g. long[long.question == 'Q1'])"
             )
 
@@ -50,6 +65,22 @@ def _require_columns(long: pd.DataFrame, columns: tuple[str, ...]) -> None:
     missing = [c for c in columns if c not in long.columns]
     if missing:
         raise StatsError(f"missing columns {', '.join(missing)} (have {', '.join(map(str, long.columns))})")
+
+
+def _condition_codes(long: pd.DataFrame, dv: str, within: str) -> tuple[np.ndarray, list[str], np.ndarray]:
+    """Codes into the analysis order of the conditions, that order, and the dv as floats."""
+    _require_columns(long, (dv, within))
+    _check_one_question(long)
+    order = order_conditions(long[within])
+    if len(order) < 2:
+        raise StatsError(f"need at least 2 conditions to compare, found {len(order)} ({', '.join(order)})")
+    codes, labels = _codes(long[within])
+    remap = np.array([order.index(label) if label in order else -1 for label in labels] + [-1])
+    y = long[dv].to_numpy(dtype=float)
+    if np.isnan(y).any() or (codes < 0).any():
+        row = int(np.flatnonzero(np.isnan(y) | (codes < 0))[0])
+        raise StatsError(f"row {row} has no {dv} or no {within}; drop or fill missing values first")
+    return remap[codes], order, y
 
 
 def participant_means(
@@ -61,29 +92,51 @@ def participant_means(
     (see order_conditions), values the participant's mean `dv`. Every participant must have every
     condition: a missing cell raises StatsError naming the participants.
     """
-    _require_columns(long, (dv, within, subject))
-    _check_one_question(long)
-    order = order_conditions(long[within])
-    if len(order) < 2:
-        raise StatsError(f"need at least 2 conditions to compare, found {len(order)} ({', '.join(order)})")
-    means = long.groupby([subject, within], observed=True, sort=False)[dv].mean()
-    wide = means.unstack(within)
-    wide.columns = wide.columns.astype(str)
-    wide.index = wide.index.astype(str)
-    wide = wide.reindex(columns=order)
-    wide.index.name = subject
-    wide.columns.name = within
-    holes = wide.isna()
-    if holes.to_numpy().any():
+    _require_columns(long, (subject,))
+    cond, order, y = _condition_codes(long, dv, within)
+    subj, people = _codes(long[subject])
+    if (subj < 0).any():
+        raise StatsError(f"row {int(np.flatnonzero(subj < 0)[0])} has no {subject}")
+    k = len(order)
+    cell = subj.astype(np.int64) * k + cond  # (rows,) one code per participant x condition
+    counts = np.bincount(cell, minlength=len(people) * k).reshape(-1, k)  # (participants, k)
+    sums = np.bincount(cell, weights=y, minlength=len(people) * k).reshape(-1, k)
+    seen = counts.sum(axis=1) > 0  # unused categories of a categorical subject column are not participants
+    counts, sums = counts[seen], sums[seen]
+    names = [p for p, s in zip(people, seen, strict=True) if s]
+    holes = counts == 0
+    if holes.any():
         rows = holes.any(axis=1)
-        first = holes[rows].index[0]
-        lacking = [c for c in order if holes.loc[first, c]]
+        first = int(np.flatnonzero(rows)[0])
+        lacking = [c for c, h in zip(order, holes[first], strict=True) if h]
         raise StatsError(
-            f"{int(rows.sum())} of {len(wide)} participants lack a condition, e.g. participant {first} has "
-            f"no {', '.join(lacking)} rating; a repeated-measures analysis needs every participant in every "
-            "condition"
+            f"{int(rows.sum())} of {len(names)} participants lack a condition, e.g. participant "
+            f"{names[first]} has no {', '.join(lacking)} rating; a repeated-measures analysis needs every "
+            "participant in every condition"
         )
+    wide = pd.DataFrame(
+        sums / counts, index=pd.Index(names, name=subject), columns=pd.Index(order, name=within)
+    )
     return wide
+
+
+def _means(
+    long: pd.DataFrame, means: pd.DataFrame | None, dv: str, within: str, subject: str
+) -> pd.DataFrame:
+    """The participant means, computed unless the caller already has them (analysis.results does)."""
+    return participant_means(long, dv=dv, within=within, subject=subject) if means is None else means
+
+
+def _group_summary(long: pd.DataFrame, dv: str, within: str) -> pd.DataFrame:
+    """count, mean, var, median of `dv` per condition over all rows, index the analysis order."""
+    cond, order, y = _condition_codes(long, dv, within)
+    k = len(order)
+    count = np.bincount(cond, minlength=k)
+    mean = np.bincount(cond, weights=y, minlength=k) / count
+    var = np.bincount(cond, weights=(y - mean[cond]) ** 2, minlength=k) / (count - 1)
+    by_condition = np.split(y[np.argsort(cond, kind="stable")], np.cumsum(count)[:-1])
+    median = [float(np.median(part)) for part in by_condition]
+    return pd.DataFrame({"count": count, "mean": mean, "var": var, "median": median}, index=order)
 
 
 def _wide_matrix(wide: pd.DataFrame) -> np.ndarray:
@@ -123,6 +176,7 @@ def descriptives(
     dv: str = "rating",
     within: str = "condition",
     subject: str = "participant_id",
+    means: pd.DataFrame | None = None,
 ) -> pd.DataFrame:
     """Descriptive statistics per condition of one question.
 
@@ -130,33 +184,30 @@ def descriptives(
     number of participants, and the Cousineau-Morey within-subject CI is added (ws_ci_low, ws_ci_high).
     unit="rating" (the paper's view): computed over all ratings, n is the number of ratings.
     Returns columns condition, n, mean, sd, se, ci_low, ci_high (t-based 95 % CI), median
-    [, ws_ci_low, ws_ci_high].
+    [, ws_ci_low, ws_ci_high]. means: participant_means(long), if already computed.
     """
     if unit == "participant":
-        wide = participant_means(long, dv=dv, within=within, subject=subject)
-        groups = {c: wide[c].to_numpy(dtype=float) for c in wide.columns}
+        wide = _means(long, means, dv, within, subject)
+        summary = wide.agg(["count", "mean", "var", "median"]).T
     elif unit == "rating":
-        _require_columns(long, (dv, within))
-        _check_one_question(long)
-        order = order_conditions(long[within])
-        groups = {c: long.loc[long[within].astype(str) == c, dv].to_numpy(dtype=float) for c in order}
+        summary = _group_summary(long, dv, within)
     else:
         raise StatsError(f"unit must be 'participant' or 'rating', got {unit!r}")
-    n = np.array([len(v) for v in groups.values()])
-    mean = np.array([v.mean() for v in groups.values()])
-    sd = np.array([v.std(ddof=1) if len(v) > 1 else np.nan for v in groups.values()])
+    n = summary["count"].to_numpy(dtype=int)
+    mean = summary["mean"].to_numpy(dtype=float)
+    sd = np.sqrt(summary["var"].to_numpy(dtype=float))
     se = sd / np.sqrt(n)
     low, high = _t_ci(mean, se, n - 1)
     table = pd.DataFrame(
         {
-            "condition": list(groups),
+            "condition": list(summary.index),
             "n": n,
             "mean": mean,
             "sd": sd,
             "se": se,
             "ci_low": low,
             "ci_high": high,
-            "median": [float(np.median(v)) for v in groups.values()],
+            "median": summary["median"].to_numpy(dtype=float),
         }
     )
     if unit == "participant":
@@ -172,18 +223,11 @@ def oneway_anova(long: pd.DataFrame, *, dv: str = "rating", between: str = "cond
     This is the paper's analysis; for this study's within-subjects design it overstates the evidence
     (see docs/analysis.md). Returns one row: design, F, df1, df2, p, eta2, n.
     """
-    _require_columns(long, (dv, between))
-    _check_one_question(long)
-    order = order_conditions(long[between])
-    if len(order) < 2:
-        raise StatsError(f"need at least 2 conditions to compare, found {len(order)}")
+    summary = _group_summary(long, dv, between)
+    order = list(summary.index)
     y = long[dv].to_numpy(dtype=float)
-    labels = long[between].astype(str).to_numpy()
     grand = y.mean()
-    ss_between = 0.0
-    for c in order:
-        group = y[labels == c]
-        ss_between += len(group) * (group.mean() - grand) ** 2
+    ss_between = float((summary["count"] * (summary["mean"] - grand) ** 2).sum())
     ss_total = float(((y - grand) ** 2).sum())
     ss_within = ss_total - ss_between
     df1, df2 = len(order) - 1, len(y) - len(order)
@@ -224,15 +268,11 @@ def pairwise_between(
     pooled_sd=False is Welch's t. The paper's follow-up, labelled between-subjects in the report.
     Returns columns a, b, mean_diff (a - b), t, df, p, p_bonf.
     """
-    _require_columns(long, (dv, between))
-    _check_one_question(long)
-    order = order_conditions(long[between])
-    labels = long[between].astype(str).to_numpy()
-    y = long[dv].to_numpy(dtype=float)
-    groups = [y[labels == c] for c in order]
-    n = np.array([len(g) for g in groups], dtype=float)
-    mean = np.array([g.mean() for g in groups])
-    var = np.array([g.var(ddof=1) for g in groups])
+    summary = _group_summary(long, dv, between)
+    order = list(summary.index)
+    n = summary["count"].to_numpy(dtype=float)
+    mean = summary["mean"].to_numpy(dtype=float)
+    var = summary["var"].to_numpy(dtype=float)
     pairs = _pairs(order)
     ia, ib = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
     diff = mean[ia] - mean[ib]
@@ -266,7 +306,8 @@ def _long_from_wide(wide: pd.DataFrame) -> pd.DataFrame:
     return long.rename(columns={wide.index.name: "subject"})
 
 
-def _rm_anova_numpy(y: np.ndarray) -> dict[str, float]:
+def rm_anova_matrix(y: np.ndarray) -> dict[str, float]:
+    """rm_anova's direct numpy path on a (participants, conditions) matrix of means: its row as a dict."""
     n, k = y.shape
     grand = y.mean()
     ss_cond = n * ((y.mean(axis=0) - grand) ** 2).sum()
@@ -329,6 +370,7 @@ def rm_anova(
     dv: str = "rating",
     within: str = "condition",
     subject: str = "participant_id",
+    means: pd.DataFrame | None = None,
 ) -> pd.DataFrame:
     """Repeated-measures one-way ANOVA on the participant means of one question (the primary analysis).
 
@@ -340,16 +382,17 @@ def rm_anova(
     """
     if engine not in ENGINES:
         raise StatsError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
-    wide = participant_means(long, dv=dv, within=within, subject=subject)
+    wide = _means(long, means, dv, within, subject)
     y = _wide_matrix(wide)
-    row = _rm_anova_numpy(y) if engine == "numpy" else _rm_anova_pingouin(wide)
+    row = rm_anova_matrix(y) if engine == "numpy" else _rm_anova_pingouin(wide)
     n, k = y.shape
     return pd.DataFrame(
         [{"design": "repeated-measures one-way ANOVA on participant means", **row, "n": n, "k": k}]
     )
 
 
-def _paired_numpy(y: np.ndarray, pairs: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def paired_t_matrix(y: np.ndarray, pairs: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """pairwise_t's direct numpy path on a (participants, conditions) matrix: t, df, p per column pair."""
     ia, ib = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
     d = y[:, ia] - y[:, ib]  # (n, pairs)
     n = y.shape[0]
@@ -386,6 +429,7 @@ def pairwise_t(
     dv: str = "rating",
     within: str = "condition",
     subject: str = "participant_id",
+    means: pd.DataFrame | None = None,
 ) -> pd.DataFrame:
     """Paired t-tests between all pairs of conditions on the participant means, Bonferroni-corrected.
 
@@ -395,7 +439,7 @@ def pairwise_t(
     """
     if engine not in ENGINES:
         raise StatsError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
-    wide = participant_means(long, dv=dv, within=within, subject=subject)
+    wide = _means(long, means, dv, within, subject)
     y = _wide_matrix(wide)
     order = list(wide.columns)
     pairs = _pairs(order)
@@ -407,7 +451,7 @@ def pairwise_t(
         raise StatsError(
             f"cannot test {order[ia[bad]]} - {order[ib[bad]]}: every participant has the same difference"
         )
-    t, df, p = _paired_numpy(y, pairs) if engine == "numpy" else _paired_pingouin(wide, pairs)
+    t, df, p = paired_t_matrix(y, pairs) if engine == "numpy" else _paired_pingouin(wide, pairs)
     mean_diff = d.mean(axis=0)
     low, high = _t_ci(mean_diff, d.std(axis=0, ddof=1) / np.sqrt(n), n - 1)
     return pd.DataFrame(
@@ -427,13 +471,18 @@ def pairwise_t(
 
 
 def friedman(
-    long: pd.DataFrame, *, dv: str = "rating", within: str = "condition", subject: str = "participant_id"
+    long: pd.DataFrame,
+    *,
+    dv: str = "rating",
+    within: str = "condition",
+    subject: str = "participant_id",
+    means: pd.DataFrame | None = None,
 ) -> pd.DataFrame:
     """Friedman test on the participant means (ties within a participant get average ranks, tie-corrected).
 
     Returns one row: chi2, df, p, kendall_w (chi2 / (n (k - 1))), n, k.
     """
-    y = _wide_matrix(participant_means(long, dv=dv, within=within, subject=subject))
+    y = _wide_matrix(_means(long, means, dv, within, subject))
     n, k = y.shape
     ranks = sps.rankdata(y, axis=1)  # (n, k)
     rank_sums = ranks.sum(axis=0)
@@ -459,7 +508,12 @@ def friedman(
 
 
 def wilcoxon(
-    long: pd.DataFrame, *, dv: str = "rating", within: str = "condition", subject: str = "participant_id"
+    long: pd.DataFrame,
+    *,
+    dv: str = "rating",
+    within: str = "condition",
+    subject: str = "participant_id",
+    means: pd.DataFrame | None = None,
 ) -> pd.DataFrame:
     """Wilcoxon signed-rank tests between all pairs of conditions on the participant means, Bonferroni.
 
@@ -468,7 +522,7 @@ def wilcoxon(
     continuity correction. rbc is the matched-pairs rank-biserial correlation, (W+ - W-) / (W+ + W-).
     Returns columns a, b, n_nonzero, W (the smaller of W+ and W-), p, p_bonf, rbc, method.
     """
-    wide = participant_means(long, dv=dv, within=within, subject=subject)
+    wide = _means(long, means, dv, within, subject)
     y = _wide_matrix(wide)
     order = list(wide.columns)
     pairs = _pairs(order)

@@ -1,16 +1,18 @@
 """Benchmark: BVH parse time, forward-kinematics time and peak memory of generator.bvh vs pybvh and bvhio.
 
-`python bench/bvh.py [--minutes 5] [--out bench/out/bvh.json]` writes a synthetic 51-joint humanoid BVH (60 fps,
-ZXY rotations, smooth random motion) to a temporary folder, then times each library in its own subprocess
-(imports excluded from the timings; peak memory is that subprocess's ru_maxrss) and checks that the libraries'
-joint positions agree. bvhio's forward kinematics is timed on the first --bvhio-fk-frames frames only and
-extrapolated linearly to the whole file (it poses one frame at a time in Python).
+`python bench/bvh.py [--minutes 5] [--out bench/out/bvh.json]` writes a synthetic 51-joint humanoid BVH
+(60 fps, ZXY rotations, smooth random motion) to a temporary folder, then times each library in its own
+subprocess: wall and CPU time of parse and of FK (all joints, all frames), best of --repeats, imports
+excluded; peak memory is the subprocess's ru_maxrss. It checks that the libraries' joint positions agree.
+bvhio takes minutes per minute of motion: it parses and poses a --bvhio-seconds prefix of the same motion
+instead, and its times are scaled linearly to the full length (its memory is for the prefix only).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import resource
 import subprocess
@@ -25,9 +27,8 @@ import numpy as np
 _SPINE = [
     ("Hips", None, (0.0, 95.0, 0.0), None),
     ("Spine", "Hips", (0.0, 9.0, -0.5), None),
-    ("Spine1", "Spine", (0.0, 11.0, 0.0), None),
-    ("Spine2", "Spine1", (0.0, 12.0, 0.5), None),
-    ("Neck", "Spine2", (0.0, 15.0, 1.0), None),
+    ("Spine1", "Spine", (0.0, 23.0, 0.5), None),
+    ("Neck", "Spine1", (0.0, 15.0, 1.0), None),
     ("Head", "Neck", (0.0, 9.0, 1.5), (0.0, 17.0, 0.0)),
 ]
 _FINGERS = {"Thumb": (2.0, -1.5, 2.0), "Index": (8.5, 0.0, 2.0), "Middle": (9.0, 0.0, 0.5),
@@ -39,7 +40,7 @@ def humanoid() -> list[tuple[str, str | None, tuple[float, float, float], tuple[
     joints = list(_SPINE)
     for side, s in (("Left", 1.0), ("Right", -1.0)):
         joints += [
-            (f"{side}Shoulder", "Spine2", (s * 3.0, 12.0, 0.0), None),
+            (f"{side}Shoulder", "Spine1", (s * 3.0, 12.0, 0.0), None),
             (f"{side}Arm", f"{side}Shoulder", (s * 14.0, 0.0, 0.0), None),
             (f"{side}ForeArm", f"{side}Arm", (s * 28.0, 0.0, 0.0), None),
             (f"{side}Hand", f"{side}ForeArm", (s * 25.0, 0.0, 0.0), None),
@@ -62,7 +63,7 @@ def humanoid() -> list[tuple[str, str | None, tuple[float, float, float], tuple[
 
 
 def synthetic_motion(*, minutes: float, fps: float, seed: int):
-    """A Motion on the humanoid: each angle a sum of 4 random sinusoids (0.05-2 Hz), the root walking slowly."""
+    """A Motion on the humanoid: each angle a sum of 4 random sinusoids (0.05-2 Hz); the root drifts."""
     from generator.bvh import Motion, Skeleton
 
     joints = humanoid()
@@ -97,24 +98,14 @@ def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _worker(lib: str, path: str, positions_out: str, repeats: int, fk_frames: int) -> dict:
-    """Run in a fresh subprocess: import, parse, FK; report best-of-`repeats` times and the peak RSS."""
-    result: dict = {"library": lib}
-    if lib == "baseline":
-        import numpy  # noqa: F401
-
-        result["peak_rss_mb"] = _rss_mb()
-        return result
+def _library(lib: str, path: str):
+    """(parse(), fk(parsed) -> (positions (F, J, 3), joint names)) for one library."""
     if lib == "ours":
         from generator.bvh import read_bvh
         from generator.kinematics import forward_kinematics
 
-        def parse():
-            return read_bvh(path)
-
-        def fk(motion):
-            return forward_kinematics(motion), list(motion.skeleton.names)
-    elif lib == "pybvh":
+        return (lambda: read_bvh(path)), (lambda m: (forward_kinematics(m), list(m.skeleton.names)))
+    if lib == "pybvh":
         import warnings
 
         import pybvh
@@ -122,49 +113,60 @@ def _worker(lib: str, path: str, positions_out: str, repeats: int, fk_frames: in
         def parse():
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
+                # world_up given: skips its up-axis guess, which is not parsing
                 return pybvh.read_bvh_file(path, world_up="+y")
 
-        def fk(bvh):
-            return bvh.joint_positions(), list(bvh.joint_names)
-    elif lib == "bvhio":
+        return parse, (lambda bvh: (bvh.joint_positions(), list(bvh.joint_names)))
+    if lib == "bvhio":
         import bvhio
-
-        def parse():
-            return bvhio.readAsHierarchy(path)
 
         def fk(root):
             layout = root.layout()
-            out = np.empty((fk_frames, len(layout), 3))
-            for f in range(fk_frames):
+            n_frames = len(layout[0][0].Keyframes)
+            out = np.empty((n_frames, len(layout), 3))
+            for f in range(n_frames):
                 root.loadPose(f)
                 out[f] = [tuple(joint.PositionWorld) for joint, _, _ in layout]
             return out, [joint.Name for joint, _, _ in layout]
-    else:
-        raise SystemExit(f"unknown library {lib!r}")
 
-    parse_s, fk_s = [], []
+        return (lambda: bvhio.readAsHierarchy(path)), fk
+    raise SystemExit(f"unknown library {lib!r}")
+
+
+def _worker(lib: str, path: str, positions_out: str, repeats: int) -> dict:
+    """In a fresh subprocess: parse and FK `repeats` times; best wall and CPU times, peak RSS."""
+    parse, fk = _library(lib, path)
+    times: dict[str, list[float]] = {"parse_wall_s": [], "parse_cpu_s": [], "fk_wall_s": [], "fk_cpu_s": []}
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        w, c = time.perf_counter(), time.process_time()
         parsed = parse()
-        parse_s.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
+        times["parse_wall_s"].append(time.perf_counter() - w)
+        times["parse_cpu_s"].append(time.process_time() - c)
+        w, c = time.perf_counter(), time.process_time()
         positions, names = fk(parsed)
-        fk_s.append(time.perf_counter() - t0)
-    np.save(positions_out, np.asarray(positions, dtype=np.float64))
-    result.update(
-        parse_s=min(parse_s), fk_s=min(fk_s), fk_frames=int(np.asarray(positions).shape[0]), joint_names=names,
-        repeats=repeats, peak_rss_mb=_rss_mb(),
-    )  # fmt: skip
+        times["fk_wall_s"].append(time.perf_counter() - w)
+        times["fk_cpu_s"].append(time.process_time() - c)
+        del parsed
+    positions = np.asarray(positions, dtype=np.float64)
+    np.save(positions_out, positions)
+    result = {key: min(v) for key, v in times.items()}
+    result.update(library=lib, frames=int(positions.shape[0]), joint_names=names, repeats=repeats)
+    result["peak_rss_mb"] = _rss_mb()
     return result
 
 
-def _run_worker(lib: str, path: Path, positions: Path, repeats: int, fk_frames: int) -> dict:
+def _run_worker(lib: str, path: Path, positions: Path, repeats: int) -> dict:
     cmd = [sys.executable, __file__, "--worker", lib, "--file", str(path), "--positions", str(positions),
-           "--repeats", str(repeats), "--bvhio-fk-frames", str(fk_frames)]  # fmt: skip
+           "--repeats", str(repeats)]  # fmt: skip
     done = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if done.returncode != 0:
-        return {"library": lib, "error": done.stderr.strip().splitlines()[-1] if done.stderr else "failed"}
+        return {"library": lib, "error": (done.stderr.strip().splitlines() or ["failed"])[-1]}
     return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _baseline_rss_mb() -> float:
+    code = "import resource, numpy; print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)"
+    return float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -173,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fps", type=float, default=60.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=3, help="best of N for ours and pybvh (bvhio: 1)")
-    parser.add_argument("--bvhio-fk-frames", type=int, default=300, help="frames bvhio's FK is timed on")
+    parser.add_argument("--bvhio-seconds", type=float, default=10.0, help="prefix bvhio is timed on")
     parser.add_argument("--libraries", default="ours,pybvh,bvhio")
     parser.add_argument("--out", type=Path, default=Path("bench/out/bvh.json"))
     parser.add_argument("--worker", help=argparse.SUPPRESS)
@@ -181,82 +183,106 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--positions", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
-        print(json.dumps(_worker(args.worker, args.file, args.positions, args.repeats, args.bvhio_fk_frames)))
+        print(json.dumps(_worker(args.worker, args.file, args.positions, args.repeats)))
         return 0
 
     from generator.bvh import write_bvh
 
     libraries = [lib.strip() for lib in args.libraries.split(",") if lib.strip()]
+    motion = synthetic_motion(minutes=args.minutes, fps=args.fps, seed=args.seed)
+    results: dict[str, dict] = {}
+    positions: dict[str, np.ndarray] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "synthetic.bvh"
-        motion = synthetic_motion(minutes=args.minutes, fps=args.fps, seed=args.seed)
-        write_bvh(motion, path)
-        size_mb = path.stat().st_size / 2**20
-        print(f"synthetic BVH: {motion.skeleton.n_joints} joints, {motion.n_frames} frames at {args.fps:g} fps, "
-              f"{size_mb:.1f} MiB")  # fmt: skip
-        baseline = _run_worker("baseline", path, Path(tmp) / "none.npy", 1, 1)
-        results, positions = {}, {}
+        full = Path(tmp) / "synthetic.bvh"
+        write_bvh(motion, full)
+        size_mib = full.stat().st_size / 2**20
+        sk = motion.skeleton
+        print(f"synthetic BVH: {sk.n_joints} joints, {motion.n_frames} frames, {args.fps:g} fps, ", end="")
+        print(f"{size_mib:.1f} MiB")
         for lib in libraries:
-            repeats = 1 if lib == "bvhio" else args.repeats
+            path, repeats = full, args.repeats
+            if lib == "bvhio":
+                n_short = min(motion.n_frames, max(2, round(args.bvhio_seconds * args.fps)))
+                path, repeats = Path(tmp) / "prefix.bvh", 1
+                write_bvh(motion.slice_frames(0, n_short), path)
+            print(f"  timing {lib} on {path.name} ...", flush=True)
             out = Path(tmp) / f"{lib}.npy"
-            print(f"  timing {lib} ...", flush=True)
-            results[lib] = _run_worker(lib, path, out, repeats, min(args.bvhio_fk_frames, motion.n_frames))
-            if "error" not in results[lib]:
-                positions[lib] = np.load(out)
+            results[lib] = res = _run_worker(lib, path, out, repeats)
+            if "error" in res:
+                continue
+            positions[lib] = np.load(out)
+            scale = motion.n_frames / res["frames"]  # 1 except for a prefix: linear in frames
+            for key in ("parse_wall_s", "parse_cpu_s", "fk_wall_s", "fk_cpu_s"):
+                res[key + "_full"] = res[key] * scale
+            res["timed_on_frames"] = res.pop("frames")
 
-    # Every library's FK per frame, scaled to all frames where it was timed on a subset (bvhio).
-    for res in results.values():
-        if "fk_s" in res:
-            res["fk_s_all_frames"] = res["fk_s"] * motion.n_frames / res["fk_frames"]
     agreement = {}
     if "ours" in positions:
-        ours_names = list(motion.skeleton.names)
+        names = list(motion.skeleton.names)
         for lib, pos in positions.items():
-            if lib == "ours":
-                continue
-            order = [ours_names.index(n) for n in results[lib]["joint_names"]]
-            ref = positions["ours"][: pos.shape[0], order]
-            gap = float(np.abs(ref - pos).max())
-            agreement[lib] = {"frames_compared": int(pos.shape[0]), "max_abs_cm": gap,
-                              "max_rel": gap / float(np.abs(ref).max())}  # fmt: skip
+            if lib != "ours":
+                ref = positions["ours"][: pos.shape[0], [names.index(n) for n in results[lib]["joint_names"]]]
+                gap = float(np.abs(ref - pos).max())
+                agreement[lib] = {
+                    "frames": int(pos.shape[0]),
+                    "max_abs": gap,
+                    "max_rel": gap / float(np.abs(ref).max()),
+                }
     for res in results.values():
         res.pop("joint_names", None)
+        ours = results.get("ours", {})
+        if "error" not in res and "parse_cpu_s" in ours:
+            for stage in ("parse", "fk"):
+                for clock in ("wall", "cpu"):
+                    key = f"{stage}_{clock}_s_full"
+                    res[f"ours_faster_{stage}_{clock}_x"] = res[key] / ours[key]
 
+    header = ["library", "parse wall s", "parse CPU s", "FK wall s", "FK CPU s", "RSS MB", "ours faster by"]
+    rows = []
+    for lib, res in results.items():
+        if "error" in res:
+            rows.append([lib, f"failed: {res['error']}"])
+            continue
+        speed = "parse {:.1f}x/{:.1f}x, FK {:.1f}x/{:.1f}x (wall/CPU)".format(
+            *(res[f"ours_faster_{stage}_{clock}_x"] for stage in ("parse", "fk") for clock in ("wall", "cpu"))
+        )
+        if res["timed_on_frames"] < motion.n_frames:
+            speed += f"; timed on {res['timed_on_frames']} frames, scaled"
+        times = [f"{res[f'{k}_s_full']:.3f}" for k in ("parse_wall", "parse_cpu", "fk_wall", "fk_cpu")]
+        rows.append([lib, *times, f"{res['peak_rss_mb']:.0f}", speed])
+    widths = [max(len(r[i]) for r in [header, *rows] if i < len(r)) for i in range(len(header) - 1)]
+    for row in [header, *rows]:
+        print(
+            "  ".join(
+                cell.rjust(w) if i else cell.ljust(w)
+                for i, (cell, w) in enumerate(zip(row, widths, strict=False))
+            ),
+            *row[6:],
+        )
+    baseline = _baseline_rss_mb()
+    print(f"times for all {motion.n_frames} frames; RSS: subprocess peak (python + numpy: {baseline:.0f} MB)")
+    for lib, agr in agreement.items():
+        print(
+            f"positions, ours vs {lib}: max |diff| {agr['max_abs']:.2e} "
+            f"(relative {agr['max_rel']:.1e}) over {agr['frames']} frames"
+        )
+    machine = {"python": platform.python_version(), "platform": platform.platform(), "numpy": np.__version__}
+    machine.update(cpus=len(os.sched_getaffinity(0)), load_average=os.getloadavg())
     report = {
-        "what": "parse and FK (all joints) of a synthetic 51-joint BVH; best of --repeats runs, imports excluded",
-        "memory": "peak RSS (ru_maxrss) of a fresh subprocess per library: import + parse + FK, repeated",
-        "machine": {
-            "python": platform.python_version(),
-            "platform": platform.platform(),
-            "numpy": np.__version__,
-        },
+        "what": "parse and FK (all joints, all frames) of a synthetic 51-joint BVH, best of --repeats, "
+        "imports excluded; *_full: scaled to all frames where timed on a prefix",
+        "memory": "peak RSS (ru_maxrss) of a fresh subprocess per library (import + repeated parse and FK)",
+        "machine": machine,
         "file": {
             "joints": motion.skeleton.n_joints,
             "frames": motion.n_frames,
             "fps": args.fps,
-            "size_mib": size_mb,
+            "mib": size_mib,
         },
-        "baseline_rss_mb": baseline.get("peak_rss_mb"),
+        "baseline_rss_mb": baseline,
         "results": results,
         "agreement_with_ours": agreement,
     }
-    ours = results.get("ours", {})
-    print(f"\n{'library':<8} {'parse s':>9} {'FK s (all frames)':>18} {'peak RSS MB':>12} {'parse: ours x':>14} "
-          f"{'FK: ours x':>11}")  # fmt: skip
-    for lib, res in results.items():
-        if "error" in res:
-            print(f"{lib:<8} failed: {res['error']}")
-            continue
-        note = f" (timed on {res['fk_frames']} frames)" if res["fk_frames"] < motion.n_frames else ""
-        speed_parse = res["parse_s"] / ours["parse_s"] if "parse_s" in ours else float("nan")
-        speed_fk = res["fk_s_all_frames"] / ours["fk_s_all_frames"] if "fk_s" in ours else float("nan")
-        res["ours_faster_parse_x"], res["ours_faster_fk_x"] = speed_parse, speed_fk
-        print(f"{lib:<8} {res['parse_s']:>9.3f} {res['fk_s_all_frames']:>18.3f} {res['peak_rss_mb']:>12.0f} "
-              f"{speed_parse:>14.1f} {speed_fk:>11.1f}{note}")  # fmt: skip
-    print(f"(baseline RSS of python + numpy: {report['baseline_rss_mb']:.0f} MB)")
-    for lib, agr in agreement.items():
-        print(f"positions ours vs {lib}: max |diff| {agr['max_abs_cm']:.2e} cm over {agr['frames_compared']} "
-              f"frames (relative {agr['max_rel']:.1e})")  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n")
     print(f"wrote {args.out}")

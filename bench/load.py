@@ -74,17 +74,20 @@ class LoadError(ValueError):
 
 @dataclass(frozen=True)
 class LoadConfig:
-    """One load run; think times are seconds at think_scale 1 (a brisk participant), times think_scale."""
+    """One load run. Think times are seconds at think_scale 1, a participant who hears every clip, replays
+    some and rates the nine questions in 12-30 s (about half the 72 s a trial the welcome page announces)."""
 
     participants: int = 200
     databases: tuple[str, ...] = DATABASES
     workers: int = 2 * (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1) + 1
     threads: int = 4
     think_scale: float = 1.0
-    ramp_s: float = 20.0  # arrivals spread uniformly over this many seconds
-    instructions_think_s: float = 4.0
-    rating_think_s: tuple[float, float] = (4.0, 10.0)  # after the audio ended once, before submitting
-    check_think_s: float = 2.0
+    ramp_s: float = 60.0  # arrivals spread uniformly over this many seconds (not scaled)
+    consent_think_s: float = 10.0
+    instructions_think_s: float = 15.0
+    replay_p: float = 0.3  # per trial: the clip played a second time before rating
+    rating_think_s: tuple[float, float] = (12.0, 30.0)  # after the clip ended, before submitting
+    check_think_s: float = 5.0
     abandon_fraction: float = 0.1  # participants who close the tab at a random trial
     duplicate_p: float = 0.15  # per trial: the same answers submitted again after the confirmation
     double_click_p: float = 0.1  # per trial: two identical submissions in flight at once
@@ -92,7 +95,7 @@ class LoadConfig:
     second_tab_p: float = 0.1  # per participant: the entry link opened again in a fresh browser, mid-study
     max_retries: int = 8
     request_timeout_s: float = 30.0
-    max_duration_s: float = 900.0
+    max_duration_s: float = 1200.0
     seed: int = 0
     submit_p99_target_ms: float = 200.0
     pg_admin_url: str = PG_ADMIN_URL
@@ -110,7 +113,14 @@ class LoadConfig:
         lo, hi = self.rating_think_s
         if not 0 <= lo <= hi:
             raise LoadError(f"rating_think_s: expected 0 <= low <= high, got {self.rating_think_s}")
-        for name in ("abandon_fraction", "duplicate_p", "double_click_p", "reload_p", "second_tab_p"):
+        for name in (
+            "abandon_fraction",
+            "replay_p",
+            "duplicate_p",
+            "double_click_p",
+            "reload_p",
+            "second_tab_p",
+        ):
             value = getattr(self, name)
             if not 0 <= value <= 1:
                 raise LoadError(f"{name}: must be a probability in 0..1, got {value}")
@@ -193,9 +203,13 @@ def start_server(
     workers: int,
     threads: int = 4,
     port: int | None = None,
+    through_serve_sh: bool = True,
     ready_timeout_s: float = 180.0,
 ) -> Server:
-    """Run scripts/serve.sh (init-db, load-stimuli, gunicorn) on 127.0.0.1; wait until `/` answers 200."""
+    """Run scripts/serve.sh (init-db, load-stimuli, gunicorn) on 127.0.0.1; wait until `/` answers 200.
+
+    `through_serve_sh=False` starts gunicorn alone, with the same settings, on a database already prepared.
+    """
     port = port or free_port()
     log_path, access_log = workdir / f"serve-{port}.log", workdir / f"access-{port}.log"
     env = os.environ | {
@@ -209,10 +223,13 @@ def start_server(
         "STUDY_THREADS": str(threads),
         "STUDY_ACCESS_LOG": str(access_log),
         "STUDY_LOG_LEVEL": "warning",
+        "STUDY_SESSION_COOKIE_SECURE": "0",  # plain http on loopback
     }
     with log_path.open("ab") as log:
+        gunicorn = [sys.executable, "-m", "gunicorn", "-c", str(REPO / "gunicorn.conf.py"), "study.wsgi:app"]
         process = subprocess.Popen(
-            ["bash", str(REPO / "scripts" / "serve.sh")],
+            ["bash", str(REPO / "scripts" / "serve.sh")] if through_serve_sh else gunicorn,
+            cwd=REPO,
             env=env,
             stdout=log,
             stderr=subprocess.STDOUT,
@@ -322,6 +339,7 @@ class SimParticipant:
             else None
         )
         self.fetched: set[str] = set()  # the HTTP cache: media URLs already loaded or prefetched
+        self.last_attempts = 0  # of the latest request: > 1 when an earlier attempt may have been stored
 
     # -- plumbing
 
@@ -335,6 +353,7 @@ class SimParticipant:
         http = http or self.http
         route = route_of(method, path)
         for attempt in range(self.config.max_retries + 1):
+            self.last_attempts = attempt + 1
             t0 = time.perf_counter()
             try:
                 r = http.request(
@@ -365,10 +384,11 @@ class SimParticipant:
 
     # -- the flow
 
-    def run(self, start_delay_s: float) -> Outcome:
+    def run(self, start_delay_s: float, *, loc: str | None = None) -> Outcome:
+        """The whole flow from the entry link, or from `loc` for a participation already under way."""
         time.sleep(start_delay_s)
         try:
-            loc = self.enter()
+            loc = loc or self.enter()
             for _ in range(4 * self.definition.n_trials + 10):
                 if self.past_deadline():
                     self.outcome.state = "cut_off"
@@ -408,7 +428,7 @@ class SimParticipant:
             "screen_width": SCREEN_PX[0],
             "screen_height": SCREEN_PX[1],
         } | self.params
-        self.think(1.0)
+        self.think(self.config.consent_think_s)
         r = self.request("POST", "/consent", expect=(302, 409), data=form)
         if r.status_code == 409:
             # a retried consent whose first attempt was stored: the entry link resumes that participation
@@ -453,6 +473,7 @@ class SimParticipant:
         )
 
     def submit(self, config: dict, body: dict, http: requests.Session | None = None) -> dict:
+        """The reply, with "retried" set when an earlier attempt got no answer (and may have been stored)."""
         r = self.request(
             "POST",
             config["submit_url"],
@@ -461,7 +482,7 @@ class SimParticipant:
             headers={"X-CSRFToken": config["csrf_token"]},
             http=http,
         )
-        return r.json()
+        return r.json() | {"retried": self.last_attempts > 1}
 
     def double_click(self, config: dict, body: dict) -> dict:
         """Two identical submissions in flight at once from the same session: one saved, one already_saved."""
@@ -472,7 +493,8 @@ class SimParticipant:
             mine = self.submit(config, body)
             theirs = other.result()
         statuses = sorted([mine["status"], theirs["status"]])
-        if statuses != ["already_saved", "saved"] or mine["next_url"] != theirs["next_url"]:
+        expected = ["already_saved", "already_saved"] if mine["retried"] or theirs["retried"] else []
+        if statuses not in (["already_saved", "saved"], expected) or mine["next_url"] != theirs["next_url"]:
             raise LoadError(
                 f"a double-clicked submission answered {statuses}, expected one saved, one already_saved"
             )
@@ -503,6 +525,9 @@ class SimParticipant:
         self.events(config, ["play"], 0.0)
         self.think(duration_s)
         self.events(config, ["ended"], duration_s)
+        if self.rng.random() < self.config.replay_p:
+            self.think(duration_s)
+            self.events(config, ["replay", "ended"], duration_s)
         rating_s = float(self.rng.uniform(*self.config.rating_think_s))
         self.think(rating_s)
         if self.rng.random() < self.config.reload_p:
@@ -519,7 +544,7 @@ class SimParticipant:
             reply = self.double_click(config, body)
         else:
             reply = self.submit(config, body)
-            if reply["status"] != "saved":
+            if reply["status"] != "saved" and not (reply["status"] == "already_saved" and reply["retried"]):
                 raise LoadError(f"trial {index}: first submission answered {reply['status']!r}")
         self.outcome.confirmed[index] = answers
         if self.rng.random() < self.config.duplicate_p:
@@ -536,9 +561,13 @@ class SimParticipant:
         r = self.request(
             "POST",
             f"/p/check/{check_id}",
-            expect=(302,),
+            expect=(302, 409),
             data={"csrf_token": CSRF_RE.search(page.text).group(1), "answer": answer},
         )
+        if r.status_code == 409:
+            if self.last_attempts == 1:
+                raise LoadError(f"attention check {check_id}: 409 at the first attempt: {r.text[:200]!r}")
+            return "/p/"  # an earlier attempt was stored: resume from the server's state
         return self.follow(r.headers["Location"])
 
 

@@ -13,7 +13,7 @@ import warnings
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Literal
+from typing import BinaryIO, Literal
 
 import numpy as np
 
@@ -72,6 +72,13 @@ class Skeleton:
         if not np.isfinite(offsets).all():
             bad = int(np.flatnonzero(~np.isfinite(offsets).all(axis=1))[0])
             raise BVHError(f"joint {names[bad]!r} has a non-finite offset {offsets[bad].tolist()}")
+        for name in names:
+            # the name must survive a write -> read round trip: one line, no braces, single inner spaces
+            if not name or "{" in name or "}" in name or name != " ".join(name.split()):
+                raise BVHError(
+                    f"joint name {name!r} cannot be written to a BVH file "
+                    "(empty, braces, line breaks or stray whitespace)"
+                )
         if len(set(names)) != n:
             dup = next(name for name in names if names.count(name) > 1)
             raise BVHError(f"joint name {dup!r} appears {names.count(dup)} times; joint names must be unique")
@@ -240,7 +247,11 @@ class Motion:
             raise BVHError(
                 f"frame_time_s must be a positive finite number of seconds, got {self.frame_time_s!r}"
             )
-        values = np.array(self.values, dtype=np.float64)
+        values = self.values
+        # An owned read-only float64 array cannot change under us; anything else is copied.
+        owned = isinstance(values, np.ndarray) and values.base is None and not values.flags.writeable
+        if not (owned and values.dtype == np.float64 and values.flags.c_contiguous):
+            values = np.array(values, dtype=np.float64, order="C")
         c = self.skeleton.n_channels
         if values.ndim != 2 or values.shape[1] != c:
             raise BVHError(
@@ -370,7 +381,9 @@ class _Tokens:
     def next(self, what: str) -> tuple[str, int]:
         item = self.peek()
         if item is None:
-            raise self.error(self.last_line, f"file ends in the hierarchy where {what} was expected")
+            raise self.error(
+                self.last_line, f"the hierarchy ends here, where {what} was expected (unbalanced braces?)"
+            )
         self.pos += 1
         return item
 
@@ -432,6 +445,11 @@ def _parse_joint(tokens: _Tokens, joints: list[_JointDraft], *, parent: int, lin
     if not name_parts:
         raise tokens.error(line, "joint without a name")
     joint = _JointDraft(" ".join(name_parts), parent, line)
+    twin = next((d for d in joints if d.name == joint.name), None)
+    if twin is not None:
+        raise tokens.error(
+            line, f"joint name {joint.name!r} was already used at line {twin.line}; names must be unique"
+        )
     index = len(joints)
     joints.append(joint)
     tokens.expect("{", f"after joint {joint.name!r}")
@@ -462,10 +480,6 @@ def _parse_joint(tokens: _Tokens, joints: list[_JointDraft], *, parent: int, lin
             tokens.expect("OFFSET", f"in the End Site of {joint.name!r}")
             joint.end_site = np.array([tokens.number(f"End Site OFFSET of {joint.name!r}") for _ in range(3)])
             tokens.expect("}", f"closing the End Site of {joint.name!r}")
-        elif token == "MOTION":
-            raise tokens.error(
-                tline, f"MOTION before joint {joint.name!r} (line {line}) is closed: unbalanced braces"
-            )
         else:
             raise tokens.error(tline, f"unexpected {token!r} in joint {joint.name!r}")
     _check_complete(tokens, joint)
@@ -503,46 +517,117 @@ def _parse_channels(tokens: _Tokens, joint: str, line: int) -> tuple[str, ...]:
     return tuple(names)
 
 
+_MOTION_LINE = re.compile(rb"^[ \t]*MOTION[ \t]*\r?$", re.MULTILINE)
 _FRAMES = re.compile(r"\s*Frames\s*:\s*(\S*)\s*")
 _FRAME_TIME = re.compile(r"\s*Frame\s+Time\s*:\s*(\S*)\s*", re.IGNORECASE)
+# The hierarchy and the MOTION header lines are looked for in this much of the file first.
+_HEAD_BYTES = 1 << 20
+# Bodies at least this large go through pandas' C tokenizer first (about 2x numpy's text parsers); smaller
+# ones, and any body the fast path does not accept in full, go line by line with exact error locations.
+_FAST_PATH_MIN_BYTES = 256 * 1024
 
 
 def _nominal_frame_time(token: str, frame_time_s: float) -> float:
-    """1/fps for the simple rate a written frame time stands for (see _FRAME_TIME_SNAP_RTOL), else as read."""
+    """1/fps for the simple rate a written frame time stands for (see _FRAME_TIME_SNAP_RTOL), else as read.
+
+    Integer and NTSC (n/1.001) rates may differ from the text within its written precision; a rate with 1-3
+    decimals (23.976) only where the text is that rate to 1e-9, so `0.03` stays 33.33... fps.
+    """
     m = re.fullmatch(r"\+?\d*(?:\.(\d*))?", token)
     if m is None:  # scientific notation: no written precision to reason about
         return frame_time_s
-    half_unit = 0.5 * 10.0 ** -len(m.group(1) or "")
+    half_unit = 0.5 * 10.0 ** -len(m.group(1) or "") * (1 + 1e-9)
     fps_raw = 1.0 / frame_time_s
-    candidates = [round(fps_raw), round(fps_raw * 1.001) / 1.001] + [round(fps_raw, d) for d in (1, 2, 3)]
-    for fps in candidates:
-        if fps <= 0:
-            continue
-        nominal = 1.0 / fps
-        gap = abs(nominal - frame_time_s)
-        if gap <= half_unit * (1 + 1e-9) and gap <= _FRAME_TIME_SNAP_RTOL * frame_time_s:
-            return nominal
+    loose = min(half_unit, _FRAME_TIME_SNAP_RTOL * frame_time_s)
+    strict = min(half_unit, 1e-9 * frame_time_s)
+    candidates = [(round(fps_raw), loose), (round(fps_raw * 1.001) / 1.001, loose)]
+    candidates += [(round(fps_raw, d), strict) for d in (1, 2, 3)]
+    for fps, tolerance in candidates:
+        if fps > 0 and abs(1.0 / fps - frame_time_s) <= tolerance:
+            return 1.0 / fps
     return frame_time_s
 
 
+def _decode(data: bytes, where: str, first_line: int) -> str:
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = first_line + data.count(b"\n", 0, exc.start)
+        raise BVHError(
+            f"{where}:{line}: byte {exc.start} of this part is not UTF-8 text ({exc.reason})"
+        ) from None
+
+
 def _header_line(
-    lines: list[str], start: int, pattern: re.Pattern[str], what: str, where: str
-) -> tuple[str, int]:
-    """The value of the first non-blank line at or after `start`, which must match `pattern`."""
-    i = start
-    while i < len(lines) and not lines[i].strip():
-        i += 1
-    if i == len(lines):
-        raise BVHError(f"{where}:{len(lines)}: file ends before the {what!r} line of the MOTION section")
-    m = pattern.fullmatch(lines[i])
-    if m is None:
-        raise BVHError(f"{where}:{i + 1}: expected {what!r} after MOTION, found {lines[i].strip()!r}")
-    return m.group(1), i
+    raw: bytes, pos: int, line_no: int, pattern: re.Pattern[str], what: str, where: str, complete: bool
+) -> tuple[str, int, int]:
+    """The value in the first non-blank line from byte `pos` (line `line_no`), which must match `pattern`.
+
+    Returns (value, its line number, byte position after that line)."""
+    while True:
+        if pos >= len(raw):
+            raise BVHError(f"{where}:{line_no}: file ends before the {what!r} line of the MOTION section")
+        end = raw.find(b"\n", pos)
+        if end < 0 and not complete:
+            raise BVHError(f"{where}:{line_no}: the {what!r} line is cut off by the end of the bytes read")
+        end = len(raw) if end < 0 else end
+        line = _decode(raw[pos:end], where, line_no)
+        if line.strip():
+            m = pattern.fullmatch(line)
+            if m is None:
+                raise BVHError(f"{where}:{line_no}: expected {what!r} after MOTION, found {line.strip()!r}")
+            return m.group(1), line_no, end + 1
+        pos, line_no = end + 1, line_no + 1
 
 
-def _parse_frames(lines: list[str], first: int, n_channels: int, where: str) -> np.ndarray:
-    """(F, C) values of the non-blank lines from index `first` on, one frame per line, exactly C per line."""
-    rows = [i for i in range(first, len(lines)) if lines[i].strip()]
+def _parse_frames_fast(body: bytes | BinaryIO, n_channels: int) -> np.ndarray | None:
+    """(F, C) values if every non-blank line is exactly C single-space-separated finite numbers, else None.
+
+    `body` is the bytes after the "Frame Time:" line, or a file positioned there (pandas then reads the file
+    itself, sparing a copy of it in Python).
+
+    pandas parses floats exactly (correctly rounded, as float() does); any irregularity (tabs, runs of
+    spaces, a short or long row, a non-number) makes it fail and the caller falls back to `_parse_frames`.
+    """
+    import csv
+    import io
+
+    import pandas as pd
+
+    def attempt(data: bytes | BinaryIO) -> np.ndarray | None:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                # No dtype or names: pandas' own number inference is its fastest path; the checks below
+                # then reject anything that did not come out as numbers in exactly C columns.
+                frame = pd.read_csv(
+                    io.BytesIO(data) if isinstance(data, bytes) else data, sep=" ", header=None,
+                    engine="c", na_filter=False, quoting=csv.QUOTE_NONE, skip_blank_lines=True,
+                )  # fmt: skip
+        except ValueError:  # pandas' ParserError and EmptyDataError are ValueErrors
+            return None
+        if frame.shape[1] != n_channels or any(dtype.kind not in "fi" for dtype in frame.dtypes):
+            return None
+        values = np.ascontiguousarray(frame.to_numpy(dtype=np.float64))  # pandas gives column-major
+        return values if np.isfinite(values).all() else None
+
+    start = None if isinstance(body, bytes) else body.tell()
+    values = attempt(body)
+    if values is None and start is not None:
+        body.seek(start)
+        body = body.read()
+    if values is None:
+        first = re.search(rb"\S[^\n]*", body)
+        # Many exporters end every row with a space: strip the rows once and try again.
+        if first is not None and first.group().rstrip(b"\r") != first.group().strip():
+            values = attempt(b"\n".join(line.strip() for line in body.split(b"\n")))
+    return values
+
+
+def _parse_frames(body: str, first_line: int, n_channels: int, where: str) -> np.ndarray:
+    """(F, C) values of the non-blank lines of `body` (line `first_line` on), exactly C numbers per line."""
+    lines = body.split("\n")
+    rows = [i for i, line in enumerate(lines) if line.strip()]
     values = np.empty((len(rows), n_channels))
     for r, i in enumerate(rows):
         try:
@@ -551,18 +636,19 @@ def _parse_frames(lines: list[str], first: int, n_channels: int, where: str) -> 
             tokens = lines[i].split()
             k = next(k for k, t in enumerate(tokens) if not _is_float(t))
             raise BVHError(
-                f"{where}:{i + 1}: frame {r} value {k + 1} is {tokens[k]!r}, not a number"
+                f"{where}:{first_line + i}: frame {r} value {k + 1} is {tokens[k]!r}, not a number"
             ) from None
         if row.size != n_channels:
             raise BVHError(
-                f"{where}:{i + 1}: frame {r} has {row.size} values, the header declares {n_channels} channels"
+                f"{where}:{first_line + i}: frame {r} has {row.size} values, "
+                f"the header declares {n_channels} channels"
             )
         values[r] = row
     finite = np.isfinite(values)
     if not finite.all():
         r, k = (int(i[0]) for i in np.nonzero(~finite))
         raise BVHError(
-            f"{where}:{rows[r] + 1}: frame {r} value {k + 1} is {values[r, k]}, not a finite number"
+            f"{where}:{first_line + rows[r]}: frame {r} value {k + 1} is {values[r, k]}, not a finite number"
         )
     return values
 
@@ -575,39 +661,23 @@ def _is_float(token: str) -> bool:
     return True
 
 
-def read_bvh(path: str | os.PathLike[str], *, frame_count: Literal["warn", "error"] = "warn") -> Motion:
-    """Read a BVH file into a Motion (values in file units and degrees).
+def _parse_header(
+    raw: bytes, where: str, *, complete: bool
+) -> tuple[Skeleton, int, int, str, int, float, int]:
+    """The hierarchy and the two MOTION header lines of a file's bytes (LF or CRLF line ends); `raw` may be
+    the file's start only (complete=False), then a header line must end with a line break to count.
 
-    Accepts CRLF/LF/mixed line ends, tabs, blank lines, any per-joint channel order, position channels on any
-    joint, names with spaces or ':'. A header frame count that disagrees with the rows: "warn" uses the rows
-    present, records a note naming both numbers and emits a BVHWarning; "error" raises BVHError. A frame
-    time written to a few decimals that stands for a simple rate (`.0083333`) is taken as exactly 1/fps, with
-    a note.
-    Anything malformed raises BVHError("path:line: what, with the numbers").
-    """
-    if frame_count not in ("warn", "error"):
-        raise BVHError(f"frame_count must be 'warn' or 'error', got {frame_count!r}")
-    where = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise BVHError(f"{where}: cannot read: {exc.strerror or exc}") from exc
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = raw.count(b"\n", 0, exc.start) + 1
-        raise BVHError(f"{where}:{line}: byte {exc.start} is not UTF-8 text ({exc.reason})") from None
-    if "\r" in text:
-        text = text.replace("\r\n", "\n").replace("\r", "\n")
-    lines = text.split("\n")
-
-    motion_at = next((i for i, line in enumerate(lines) if line.strip() == "MOTION"), None)
-    if motion_at is None:
+    Returns (skeleton, declared frames, its line, frame time text, its line, frame time, byte offset of the
+    first frame line)."""
+    motion = _MOTION_LINE.search(raw)
+    if motion is None:
+        last_line = raw.count(b"\n") + 1
         raise BVHError(
-            f"{where}:{len(lines)}: no MOTION line: the file has a hierarchy only or is not a BVH file"
+            f"{where}:{last_line}: no MOTION line: the file has a hierarchy only or is not a BVH file"
         )
-    tokens = _Tokens(lines[:motion_at], where)
-    drafts = _parse_hierarchy(tokens)
+    header_lines = _decode(raw[: motion.start()], where, 1).replace("\r", "").split("\n")
+    motion_line = len(header_lines)
+    drafts = _parse_hierarchy(_Tokens(header_lines, where))
     skeleton = Skeleton(
         names=tuple(d.name for d in drafts),
         parents=np.array([d.parent for d in drafts], dtype=np.int64),
@@ -617,42 +687,103 @@ def read_bvh(path: str | os.PathLike[str], *, frame_count: Literal["warn", "erro
     )
     if skeleton.n_channels == 0:
         raise BVHError(f"{where}:{drafts[0].line}: the hierarchy declares no channels at all")
-
-    frames_token, frames_at = _header_line(lines, motion_at + 1, _FRAMES, "Frames:", where)
+    frames_token, frames_line, pos = _header_line(
+        raw, motion.end() + 1, motion_line + 1, _FRAMES, "Frames:", where, complete
+    )
     if not frames_token.isdigit():
         raise BVHError(
-            f"{where}:{frames_at + 1}: 'Frames:' needs a whole number of frames, found {frames_token!r}"
+            f"{where}:{frames_line}: 'Frames:' needs a whole number of frames, found {frames_token!r}"
         )
-    declared = int(frames_token)
-    time_token, time_at = _header_line(lines, frames_at + 1, _FRAME_TIME, "Frame Time:", where)
+    time_token, time_line, pos = _header_line(
+        raw, pos, frames_line + 1, _FRAME_TIME, "Frame Time:", where, complete
+    )
     try:
         frame_time_s = float(time_token)
     except ValueError:
-        raise BVHError(f"{where}:{time_at + 1}: Frame Time {time_token!r} is not a number") from None
+        raise BVHError(f"{where}:{time_line}: Frame Time {time_token!r} is not a number") from None
     if not math.isfinite(frame_time_s) or frame_time_s <= 0 or frame_time_s < 1.0 / _MAX_FPS:
         raise BVHError(
-            f"{where}:{time_at + 1}: Frame Time must be a positive number of seconds "
+            f"{where}:{time_line}: Frame Time must be a positive number of seconds "
             f"(at most {_MAX_FPS:g} fps), found {time_token!r}"
         )
+    return skeleton, int(frames_token), frames_line, time_token, time_line, frame_time_s, pos
 
-    values = _parse_frames(lines, time_at + 1, skeleton.n_channels, where)
+
+def read_bvh(path: str | os.PathLike[str], *, frame_count: Literal["warn", "error"] = "warn") -> Motion:
+    """Read a BVH file into a Motion (values in file units and degrees).
+
+    Accepts CRLF/LF/CR/mixed line ends, tabs, blank lines, any per-joint channel order, position channels on
+    any joint, names with spaces or ':'. A header frame count that disagrees with the rows: "warn" uses the
+    rows present, records a note naming both numbers and emits a BVHWarning; "error" raises BVHError. A frame
+    time written to a few decimals that stands for a simple rate (`.0083333`) is taken as exactly 1/fps, with
+    a note. Anything malformed raises BVHError("path:line: what, with the numbers").
+    """
+    if frame_count not in ("warn", "error"):
+        raise BVHError(f"frame_count must be 'warn' or 'error', got {frame_count!r}")
+    where = str(path)
+    try:
+        with open(path, "rb") as f:
+            return _read_open_bvh(f, where, frame_count)
+    except OSError as exc:
+        raise BVHError(f"{where}: cannot read: {exc.strerror or exc}") from exc
+
+
+def _has_lone_cr(data: bytes) -> bool:
+    return b"\r" in data and data.count(b"\r") != data.count(b"\r\n")
+
+
+def _read_open_bvh(f: BinaryIO, where: str, frame_count: str) -> Motion:
+    raw = f.read(_HEAD_BYTES)
+    whole = len(raw) < _HEAD_BYTES
+    bom = 3 if raw.startswith(b"\xef\xbb\xbf") else 0
+    raw = raw[bom:]
+    header = None
+    if not whole and not _has_lone_cr(raw):
+        try:
+            header = _parse_header(raw, where, complete=False)
+        except BVHError:
+            header = None  # perhaps only cut off by the head's end: decided on the whole file below
+    if header is None:
+        if not whole:
+            raw += f.read()
+            whole = True
+        if _has_lone_cr(raw):
+            # Lone CRs (old Mac line ends) would hide line breaks from the byte-level searches.
+            raw = raw.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+        header = _parse_header(raw, where, complete=True)
+    skeleton, declared, frames_line, time_token, time_line, frame_time_s, pos = header
+
+    values = None
+    if not whole:  # a large file: pandas reads the frames from the file itself
+        f.seek(bom + pos)
+        values = _parse_frames_fast(f, skeleton.n_channels)
+    if values is None:
+        body = raw[pos:]
+        if not whole:
+            f.seek(bom + len(raw))
+            body += f.read()
+        elif len(body) >= _FAST_PATH_MIN_BYTES:
+            values = _parse_frames_fast(body, skeleton.n_channels)
+        if values is None:
+            text = _decode(body, where, time_line + 1).replace("\r\n", "\n").replace("\r", "\n")
+            values = _parse_frames(text, time_line + 1, skeleton.n_channels, where)
     notes: list[str] = []
     if values.shape[0] != declared:
         message = (
-            f"{where}:{frames_at + 1}: header declares {declared} frames, the file has {values.shape[0]} rows"
+            f"{where}:{frames_line}: header declares {declared} frames, the file has {values.shape[0]} rows"
         )
         if frame_count == "error" or values.shape[0] == 0:
             raise BVHError(message)
         note = f"{message}; using the {values.shape[0]} rows present"
         notes.append(note)
-        warnings.warn(note, BVHWarning, stacklevel=2)
+        warnings.warn(note, BVHWarning, stacklevel=3)
     nominal = _nominal_frame_time(time_token, frame_time_s)
     if nominal != frame_time_s:
         notes.append(
-            f"{where}:{time_at + 1}: Frame Time {time_token} taken as 1/{1.0 / nominal:.6g} s "
+            f"{where}:{time_line}: Frame Time {time_token} taken as 1/{1.0 / nominal:.6g} s "
             f"= {nominal!r} s (within the written precision)"
         )
-    return Motion(skeleton, nominal, values, source=where, notes=tuple(notes))
+    return Motion(skeleton, nominal, _readonly(values), source=where, notes=tuple(notes))
 
 
 # ---------------------------------------------------------------------------------------------------- writing

@@ -370,6 +370,7 @@ def _load_cached(path: Path, rec: Recording) -> Example | None:
                 float(z["frame_time_s"]),
                 np.array(z["values"], dtype=np.float64),
                 source=str(rec.bvh_path),
+                notes=tuple(str(n) for n in z["notes"]),
             )
             return Example(rec.name, np.array(z["features"], dtype=np.float32), motion)
     except (OSError, KeyError, ValueError) as exc:
@@ -385,6 +386,7 @@ def _save_cached(path: Path, ex: Example) -> None:
         features=ex.features,
         values=ex.motion.values,
         frame_time_s=np.float64(ex.motion.frame_time_s),
+        notes=np.array(ex.motion.notes, dtype=str),
         **_skeleton_arrays(ex.motion.skeleton),
     )
     os.replace(tmp, path)

@@ -1,24 +1,7 @@
 """The demo corpus: a deterministic, licence-clean synthetic speech + motion dataset in the paper's layout.
 
-`python -m generator demo-corpus DIR` writes DIR/speech/*.wav, DIR/motion/*.bvh, DIR/split.json and
-DIR/demo_corpus.json; everything downstream (dataset-info, train, stimuli, the study) can run on it.
-
-Speech: 16 kHz, syllables at about 4.5 Hz grouped in phrases with pauses between them; each syllable is a
-harmonic source on a moving pitch contour (declination over the phrase, accents on some syllables) shaped by
-two vowel formants, with a noise burst at some onsets.
-
-Motion: 60 fps, a 51-joint humanoid with 3-joint fingers, all rotations ZXY. With e(t) the syllable loudness
-envelope smoothed by a Gaussian of 0.15 s and p(t) the relative pitch (f0 / speaker mean - 1, voiced only,
-smoothed by 0.08 s), the rule is, at frame time t and lead L (default 0.4 s; the stroke leads the speech):
-- arms: upper-arm raise and forward swing, and elbow flexion, rise linearly with e(t + L) (right arm full
-  gain, left arm 0.55 of it); beats, e at 0.04 s smoothing minus e, flick the wrist and the elbow;
-- fingers uncurl as e(t + L) rises; the shoulders shrug a little with it; the spine leans forward with it;
-- head: nods with -25 * p(t + L - 0.1) degrees (up on high pitch) plus the beats;
-- idle: where e(t + L) is small, a slow sway (0.2-0.3 Hz) of hips, spine, head and root takes over;
-- noise: every rotation channel gets Gaussian noise smoothed over 0.25 s, `noise_deg` degrees RMS.
-L is longer than the paper's +-0.25 s feature context, so the future audio a bidirectional LSTM sees predicts
-the motion better than the past a forward-only RNN sees, as in real gesture; a motion of another utterance
-does not follow this audio, which is what the study's mismatched condition shows.
+`python -m generator demo-corpus DIR` writes what dataset-info, train, stimuli and the study can run on
+without real data; SPEECH and MOTION_RULE below say what is in it (both are saved in DIR/demo_corpus.json).
 """
 
 from __future__ import annotations
@@ -40,6 +23,31 @@ from generator.bvh import Motion, Skeleton, write_bvh
 from generator.dataset import SplitConfig, make_split, save_split
 
 log = logging.getLogger(__name__)
+
+# What the audio is; saved in demo_corpus.json.
+SPEECH = """\
+16 kHz mono, 16-bit. Syllables at about 4.5 Hz in phrases of 3-9 with pauses of 0.25-0.7 s between them;
+each syllable is a harmonic source on a moving pitch contour (declination over the phrase, accents on
+stressed syllables) shaped by two vowel formants, with a noise burst at some onsets. Peak level 0.5.
+"""
+
+# How the motion follows the audio; saved in demo_corpus.json, checked by tests/generator/test_democorpus.py.
+MOTION_RULE = """\
+60 fps, a 51-joint humanoid with 3-joint fingers, root 6 channels, all rotations ZXY. With e(t) the syllable
+loudness envelope (0 in pauses, up to 1) smoothed by a Gaussian of 0.15 s, b(t) the beats (e smoothed by
+0.04 s minus e) and p(t) the relative pitch (f0 / speaker mean - 1 where voiced, smoothed by 0.08 s), at frame
+time t with the lead L (lead_s, default 0.4 s: the gesture stroke comes before the speech):
+- arms: the upper arm rises (40 deg per unit) and swings forward (45), the elbow flexes (80) with e(t + L),
+  the right arm with full gain (x0.9-1.1 per utterance), the left with 0.55 of it; the wrist bends (10) with
+  it; b(t + L) flicks the elbow (30) and the wrist (40);
+- fingers uncurl as e(t + L) rises; the shoulders shrug (6) and the spine leans forward (6 + 3 + 3) with it;
+- head: nods by -25 * p(t + L - 0.1) degrees (up on high pitch) and 6 * b(t + L);
+- idle: as e(t + L) falls to 0 a slow sway (0.2-0.3 Hz) of hips, spine, head and root takes over;
+- noise: every rotation channel gets Gaussian noise smoothed over 0.25 s, noise_deg (1) degrees RMS.
+L is longer than the paper's +-0.25 s feature context, so the future audio a bidirectional LSTM sees predicts
+the motion better than the past a forward-only RNN sees, as in real gesture; a motion of another utterance
+does not follow this audio, which is what the study's mismatched condition shows.
+"""
 
 CONFIG_FILE = "demo_corpus.json"
 CONTROL_RATE_HZ = 1000  # rate of the plan curves (envelope, pitch, formants) before audio and motion sampling
@@ -293,6 +301,7 @@ def _motion_values(plan: _Plan, n_frames: int, cfg: DemoConfig, rng: np.random.G
     zxy = np.zeros((n_frames, sk.n_joints, 3))  # (F, J, 3) Z, X, Y degrees: every joint's channel order
 
     def put(joint: str, *, z: Any = 0.0, x: Any = 0.0, y: Any = 0.0) -> None:
+        # constants and (F,) curves alike become (F,) columns
         zxy[:, sk.joint_index(joint)] = np.stack(np.broadcast_arrays(z, x, y, t)[:3], axis=1)
 
     put("Hips", z=1.5 * sway, y=3.0 * sway)
@@ -397,7 +406,8 @@ def write_demo_corpus(
     record = {
         "config": cfg.to_dict(),
         "split": split_cfg.to_dict(),
-        "rule": __doc__.split("Motion: ", 1)[1].strip(),
+        "speech": SPEECH,
+        "motion_rule": MOTION_RULE,
         "durations_s": {n: round(float(d), 6) for n, d in zip(names, durations, strict=True)},
     }
     (root / CONFIG_FILE).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")

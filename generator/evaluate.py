@@ -139,8 +139,8 @@ def _system_rows(
         n = min(motion.n_frames, ref.motion.n_frames)
         if abs(motion.n_frames - ref.motion.n_frames) / fps > cfg.length_tolerance_s + 1e-9:
             raise EvaluateError(
-                f"{name} on {ref.name}: {motion.n_frames} frames vs the recorded {ref.motion.n_frames} at {fps:g} "
-                f"fps, more than length_tolerance_s = {cfg.length_tolerance_s} s apart"
+                f"{name} on {ref.name}: {motion.n_frames} frames vs the recorded {ref.motion.n_frames} at "
+                f"{fps:g} fps, more than length_tolerance_s = {cfg.length_tolerance_s} s apart"
             )
         euler = motion.rotations_deg()[:n]  # (n, J, 3)
         pos = forward_kinematics(motion)[:n]  # (n, J, 3)
@@ -160,10 +160,9 @@ def _system_rows(
         speeds.append(metrics.joint_speeds(pos, fps=fps))
         true_speeds.append(metrics.joint_speeds(true_pos, fps=fps))
         onsets = ref.onsets_s[ref.onsets_s <= (n - 1) / fps]
-        scores.append(metrics.beat_alignment_scores(onsets, metrics.motion_beat_times_s(pos, fps=fps),
-                                                    sigma_s=cfg.beat_sigma_s))  # fmt: skip
-        true_scores.append(metrics.beat_alignment_scores(onsets, metrics.motion_beat_times_s(true_pos, fps=fps),
-                                                         sigma_s=cfg.beat_sigma_s))  # fmt: skip
+        for out, p in ((scores, pos), (true_scores, true_pos)):
+            beats = metrics.motion_beat_times_s(p, fps=fps)
+            out.append(metrics.beat_alignment_scores(onsets, beats, sigma_s=cfg.beat_sigma_s))
     row: dict[str, Any] = {"system": name, "kind": kind}
     row |= {key: sums[key] / weights[key] for key in COLUMNS[2:] if weights[key] > 0}
     p = metrics.speed_histogram(np.concatenate([s.ravel() for s in speeds]), edges)
@@ -203,13 +202,13 @@ def evaluate(
     """
     from tqdm import tqdm
 
-    from generator.audio import check_wav, load_wav
+    from generator.audio import check_wav, load_wav, n_frames_for_duration
     from generator.bvh import read_bvh
     from generator.dataset import find_recordings, load_split
-    from generator.infer import generate_motion, load_checkpoint
+    from generator.infer import load_checkpoint
     from generator.kinematics import forward_kinematics
     from generator.rotations import euler_to_matrix_joints, resample_motion
-    from generator.stimuli import check_checkpoint, choose_donors
+    from generator.stimuli import check_checkpoint, choose_donors, predict_for_audio
 
     cfg = cfg or EvalConfig()
     dataset_dir = Path(dataset_dir)
@@ -219,24 +218,26 @@ def evaluate(
         raise EvaluateError(f"{dataset_dir / 'split.json'}: no held-out (test) utterances to evaluate on")
     if not split.train:
         raise EvaluateError(f"{dataset_dir / 'split.json'}: no training utterances for the mean pose")
+    gens = [load_checkpoint(path) for path in checkpoints]  # fail on a bad path before any work
     recordings = {r.name: r for r in find_recordings(dataset_dir)}
     recorded = {n: read_bvh(recordings[n].bvh_path) for n in (*split.test, *split.val)}
     fps = float(cfg.fps or recorded[split.test[0]].fps)
     skeleton = recorded[split.test[0]].skeleton
     orders = skeleton.rotation_orders
 
+    display = {n: resample_motion(m, fps) for n, m in recorded.items()}  # name -> Motion at fps
     refs = []
     for name in tqdm(split.test, desc="ground truth", unit="utt", disable=not progress):
-        motion = resample_motion(recorded[name], fps)
+        motion = display[name]
         if diff := skeleton.difference(motion.skeleton, offsets_atol=1e-4):
             raise EvaluateError(
                 f"{recordings[name].bvh_path}: skeleton differs from {split.test[0]}'s: {diff}"
             )
         euler = motion.rotations_deg()
-        sr = int(check_wav(recordings[name].wav_path).samplerate)
+        sr = check_wav(recordings[name].wav_path).sr
         audio = load_wav(recordings[name].wav_path, sr=sr)
-        refs.append(_Reference(name, motion, euler, euler_to_matrix_joints(euler, orders),
-                               forward_kinematics(motion), audio_onset_times_s(audio, sr=sr), audio, sr))  # fmt: skip
+        mats, pos = euler_to_matrix_joints(euler, orders), forward_kinematics(motion)
+        refs.append(_Reference(name, motion, euler, mats, pos, audio_onset_times_s(audio, sr=sr), audio, sr))
     true_speeds = np.concatenate([metrics.joint_speeds(r.pos, fps=fps).ravel() for r in refs])
     top = float(np.quantile(true_speeds, cfg.speed_top_quantile))
     if not top > 0:
@@ -246,40 +247,26 @@ def evaluate(
     edges = np.linspace(0.0, top, cfg.speed_bins + 1)
 
     systems: list[tuple[str, str, dict[str, Any]]] = []
-    for name, path in zip(_system_names(checkpoints), checkpoints, strict=True):
-        gen = load_checkpoint(path)
+    for name, path, gen in zip(_system_names(checkpoints), checkpoints, gens, strict=True):
         check_checkpoint(gen, skeleton=skeleton, split=split, held_out=split.test, checkpoint=path,
                          reference=recordings[split.test[0]].bvh_path)  # fmt: skip
-        motions = {
-            r.name: generate_motion(gen, r.audio, sr=r.sr, fps=fps, postprocess=cfg.postprocess)
-            for r in tqdm(refs, desc=name, unit="utt", disable=not progress)
-        }
+        motions = {}
+        for r in tqdm(refs, desc=name, unit="utt", disable=not progress):
+            n = min(r.motion.n_frames, n_frames_for_duration(r.audio.size / r.sr, fps))
+            motions[r.name] = predict_for_audio(
+                gen, r.audio, sr=r.sr, fps=fps, n_frames=n, postprocess=cfg.postprocess
+            )
         systems.append((name, "checkpoint", motions))
 
-    display = {n: resample_motion(m, fps) for n, m in recorded.items()}
     need = {r.name: r.motion.n_frames for r in refs}
     pools = [{n: display[n].n_frames for n in split.test}, {n: display[n].n_frames for n in split.val}]
     donors = choose_donors(need, pools, fps=fps, seed=cfg.seed)
-    systems.append(
-        (
-            "mismatched",
-            "control",
-            {r.name: display[donors[r.name]].slice_frames(0, need[r.name]) for r in refs},
-        )
-    )
+    mismatched = {r.name: display[donors[r.name]].slice_frames(0, need[r.name]) for r in refs}
+    systems.append(("mismatched", "control", mismatched))
 
-    train_motions = (read_bvh(recordings[n].bvh_path) for n in split.train)
-    mean = _mean_pose(list(train_motions), refs[0].motion)
-    systems.append(
-        (
-            "mean_pose",
-            "baseline",
-            {
-                r.name: mean.with_values(np.repeat(mean.values, need[r.name], axis=0), frame_time_s=1.0 / fps)
-                for r in refs
-            },
-        )
-    )
+    mean = _mean_pose([read_bvh(recordings[n].bvh_path) for n in split.train], refs[0].motion)  # one frame
+    held = {r.name: mean.with_values(np.repeat(mean.values, need[r.name], axis=0)) for r in refs}
+    systems.append(("mean_pose", "baseline", held))
     systems.append(("ground_truth", "reference", {r.name: r.motion for r in refs}))
 
     rows = [_system_rows(name, kind, motions, refs, cfg, edges) for name, kind, motions in systems]
@@ -301,7 +288,7 @@ def to_markdown(table: pd.DataFrame, *, title: str, notes: Sequence[str]) -> str
     return "\n".join([f"# {title}", "", header, rule, *body, "", *[f"- {n}" for n in notes], ""])
 
 
-# --------------------------------------------------------------------------------------------------------- CLI
+# ------------------------------------------------------------------------------------------------------ CLI
 
 
 def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
@@ -330,10 +317,10 @@ def run_evaluate(args: argparse.Namespace) -> int:
         f"dataset {args.dataset}, held-out (split.json test) utterances, predicted motion post-processed "
         f"with {cfg.postprocess!r}",
         "euler_mse_deg2: degrees^2 on time-unwrapped angles; geodesic_deg: degrees; ape: skeleton units (u)",
-        "jerk in u/s^3 and acceleration in u/s^2 of FK positions; *_true: the ground truth's on the same frames",
+        "jerk (u/s^3) and acceleration (u/s^2) of FK positions; *_true: the ground truth's, same frames",
         f"speed_hellinger: {cfg.speed_bins} equal bins of joint speed from 0 to the ground truth's "
         f"{cfg.speed_top_quantile:g} quantile, faster speeds in the last bin",
-        f"beat_consistency: sigma {cfg.beat_sigma_s} s, librosa onsets, motion beats = minima of mean joint speed",
+        f"beat_consistency: sigma {cfg.beat_sigma_s} s, librosa onsets, beats = minima of mean joint speed",
     ]
     (args.out / "metrics.md").write_text(to_markdown(table, title="Objective metrics", notes=notes))
     (args.out / "evaluate.json").write_text(

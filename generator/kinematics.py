@@ -1,19 +1,141 @@
 """Forward kinematics: a Motion's joint (and End Site) positions and rotations in world space.
 
 Used after bvh.py/rotations.py by the metrics (position error, jerk, acceleration, beat consistency) and the
-stimulus checks. Vectorised over frames; the only loop is over joints, parents before children.
+stimulus checks. Vectorised over frames and over the joints of one tree depth; the only loop is over depths.
 """
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Callable
+
 import numpy as np
 
 from generator.bvh import Motion, Skeleton
-from generator.rotations import euler_to_matrix_joints
+from generator.rotations import euler_matrix_entries
 
 
 class KinematicsError(ValueError):
     """Arrays that do not fit the skeleton they are posed on."""
+
+
+Entries = list[list[np.ndarray]]  # 3 x 3 nested lists of (n, F) arrays: component-first rotation matrices
+
+
+class _Plan:
+    """The order FK visits joints in: by tree depth; within a depth, joints whose world rotation is needed
+    (children, an End Site, or all rotations wanted), grouped by rotation order, then the rest. Every level,
+    and every rotation-order group in it, is then one contiguous block of the work arrays."""
+
+    def __init__(self, skeleton: Skeleton, *, all_rotations: bool, end_sites: bool) -> None:
+        parents = skeleton.parents
+        n = skeleton.n_joints
+        depth = np.zeros(n, dtype=np.int64)
+        for j, p in enumerate(parents.tolist()):
+            if p >= 0:
+                depth[j] = depth[p] + 1
+        has_child = np.zeros(n, dtype=bool)
+        has_child[parents[parents >= 0]] = True
+        self.has_end = np.array([e is not None for e in skeleton.end_sites], dtype=bool)
+        self.turns = np.ones(n, dtype=bool) if all_rotations else has_child | (self.has_end & end_sites)
+        orders = skeleton.rotation_orders
+        pos_order: list[int] = []
+        rot_order: list[int] = []
+        # per level: (pos start, pos stop, rot start, rot stop, [(rot start, rot stop, order), ...])
+        self.levels: list[tuple[int, int, int, int, list[tuple[int, int, str]]]] = []
+        for d in range(int(depth.max()) + 1):
+            level = [j for j in range(n) if depth[j] == d]
+            turning = sorted((j for j in level if self.turns[j]), key=lambda j: orders[j])
+            ps, rs = len(pos_order), len(rot_order)
+            pos_order += turning + [j for j in level if not self.turns[j]]
+            rot_order += turning
+            groups = []
+            start = rs
+            for order, members in itertools.groupby(turning, key=lambda j: orders[j]):
+                count = len(list(members))
+                groups.append((start, start + count, order))
+                start += count
+            self.levels.append((ps, len(pos_order), rs, len(rot_order), groups))
+        self.pos_order = np.array(pos_order, dtype=np.int64)
+        self.rot_order = np.array(rot_order, dtype=np.int64)
+        self.pos_rank = np.empty(n, dtype=np.int64)
+        self.pos_rank[self.pos_order] = np.arange(n)
+        self.rot_rank = np.full(n, -1, dtype=np.int64)
+        self.rot_rank[self.rot_order] = np.arange(self.rot_order.size)
+        self.parents = parents
+
+
+def _pose(
+    skeleton: Skeleton,
+    plan: _Plan,
+    local: Callable[[int, int, str], Entries],
+    translations: np.ndarray,
+    *,
+    end_sites: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """FK core on component-first blocks in `plan` order.
+
+    local(r0, r1, order) -> entries of the local rotations of rot rows r0..r1 (one rotation order);
+    translations: (3, J, F) in plan.pos_order. Returns positions (3, J [+ E], F) in JOINT order (End Sites
+    appended in joint order) and world rotations (3, 3, R, F) in plan.rot_order.
+    """
+    n_frames = translations.shape[2]
+    pos = np.empty_like(translations)  # (3, J, F)
+    rot = np.empty((3, 3, plan.rot_order.size, n_frames))
+    for ps, pe, rs, _, groups in plan.levels:
+        joints = plan.pos_order[ps:pe]
+        par = plan.parents[joints]
+        if par[0] < 0:  # roots form depth 0 and only depth 0
+            pos[:, ps:pe] = translations[:, ps:pe]
+            for g0, g1, order in groups:
+                ent = local(g0, g1, order)
+                for a in range(3):
+                    for c in range(3):
+                        rot[a, c, g0:g1] = ent[a][c]
+            continue
+        p_rot = rot[:, :, plan.rot_rank[par]]  # (3, 3, n, F)
+        p_pos = pos[:, plan.pos_rank[par]]  # (3, n, F)
+        t = translations[:, ps:pe]
+        for a in range(3):
+            out = pos[a, ps:pe]
+            np.multiply(p_rot[a, 0], t[0], out=out)
+            out += p_rot[a, 1] * t[1]
+            out += p_rot[a, 2] * t[2]
+            out += p_pos[a]
+        for g0, g1, order in groups:
+            ent = local(g0, g1, order)
+            k0, k1 = g0 - rs, g1 - rs  # the same joints' rows in this level's p_rot
+            for a in range(3):
+                pa = [p_rot[a, b, k0:k1] for b in range(3)]
+                for c in range(3):
+                    out = rot[a, c, g0:g1]
+                    np.multiply(pa[0], ent[0][c], out=out)
+                    out += pa[1] * ent[1][c]
+                    out += pa[2] * ent[2][c]
+    positions = pos[:, plan.pos_rank]  # (3, J, F) in joint order
+    if end_sites and plan.has_end.any():
+        owners = np.flatnonzero(plan.has_end)
+        ends = np.stack([skeleton.end_sites[j] for j in owners.tolist()])  # (E, 3)
+        o_rot = rot[:, :, plan.rot_rank[owners]]  # (3, 3, E, F)
+        end_pos = positions[:, owners] + np.einsum("abef,eb->aef", o_rot, ends)
+        positions = np.concatenate([positions, end_pos], axis=1)
+    return positions, rot
+
+
+def _motion_inputs(motion: Motion, plan: _Plan) -> tuple[Callable[[int, int, str], Entries], np.ndarray]:
+    """Local-rotation entries and (3, J, F) translations in plan order, straight from the channel columns."""
+    sk = motion.skeleton
+    padded = np.empty((sk.n_channels + 1, motion.n_frames))  # (C + 1, F); row -1 reads 0
+    padded[:-1] = motion.values.T
+    padded[-1] = 0.0
+    angles = np.deg2rad(padded[sk.rotation_columns[plan.rot_order].T])  # (3, R, F), each joint in its order
+    pcols = sk.position_columns[plan.pos_order].T  # (3, J)
+    translations = np.where((pcols >= 0)[..., None], padded[pcols], sk.offsets[plan.pos_order].T[..., None])
+
+    def local(r0: int, r1: int, order: str) -> Entries:
+        return euler_matrix_entries((angles[0, r0:r1], angles[1, r0:r1], angles[2, r0:r1]), order)
+
+    return local, translations
 
 
 def forward_kinematics_arrays(
@@ -26,31 +148,26 @@ def forward_kinematics_arrays(
     Returns positions (F, J, 3) and rotations (F, J, 3, 3); with end_sites, positions is (F, J + E, 3) with
     the End Sites appended in joint order (skeleton.end_site_parents).
     """
-    j_count = skeleton.n_joints
+    n_joints = skeleton.n_joints
     local_rotations = np.asarray(local_rotations, dtype=np.float64)
     translations = np.asarray(translations, dtype=np.float64)
-    if local_rotations.ndim != 4 or local_rotations.shape[1:] != (j_count, 3, 3):
+    if local_rotations.ndim != 4 or local_rotations.shape[1:] != (n_joints, 3, 3):
         raise KinematicsError(
-            f"local_rotations has shape {local_rotations.shape}, expected (F, {j_count}, 3, 3)"
+            f"local_rotations has shape {local_rotations.shape}, expected (F, {n_joints}, 3, 3)"
         )
     n = local_rotations.shape[0]
-    if translations.shape != (n, j_count, 3):
-        raise KinematicsError(f"translations has shape {translations.shape}, expected ({n}, {j_count}, 3)")
-    world_rot = np.empty_like(local_rotations)
-    world_pos = np.empty_like(translations)
-    for j, p in enumerate(skeleton.parents.tolist()):
-        if p < 0:
-            world_rot[:, j] = local_rotations[:, j]
-            world_pos[:, j] = translations[:, j]
-        else:
-            world_rot[:, j] = world_rot[:, p] @ local_rotations[:, j]
-            world_pos[:, j] = world_pos[:, p] + np.einsum("fab,fb->fa", world_rot[:, p], translations[:, j])
-    if end_sites and skeleton.end_site_parents.size:
-        parents = skeleton.end_site_parents
-        ends = np.stack([skeleton.end_sites[j] for j in parents.tolist()])  # (E, 3)
-        end_pos = world_pos[:, parents] + np.einsum("feab,eb->fea", world_rot[:, parents], ends)
-        world_pos = np.concatenate([world_pos, end_pos], axis=1)
-    return world_pos, world_rot
+    if translations.shape != (n, n_joints, 3):
+        raise KinematicsError(f"translations has shape {translations.shape}, expected ({n}, {n_joints}, 3)")
+    plan = _Plan(skeleton, all_rotations=True, end_sites=end_sites)
+    comp = local_rotations[:, plan.rot_order].transpose(2, 3, 1, 0)  # (3, 3, R, F)
+
+    def local(r0: int, r1: int, order: str) -> Entries:
+        return [[comp[a, c, r0:r1] for c in range(3)] for a in range(3)]
+
+    pos, rot = _pose(
+        skeleton, plan, local, translations[:, plan.pos_order].transpose(2, 1, 0), end_sites=end_sites
+    )
+    return pos.transpose(2, 1, 0).copy(), rot[:, :, plan.rot_rank].transpose(3, 2, 0, 1)
 
 
 def forward_kinematics_matrices(motion: Motion, *, end_sites: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -59,11 +176,15 @@ def forward_kinematics_matrices(motion: Motion, *, end_sites: bool = False) -> t
     Each joint's Euler angles in its own order; a position channel (root or not) replaces the joint's offset
     on that axis for that frame.
     """
-    sk = motion.skeleton
-    local = euler_to_matrix_joints(motion.rotations_deg(), sk.rotation_orders)  # (F, J, 3, 3)
-    return forward_kinematics_arrays(sk, local, motion.positions(), end_sites=end_sites)
+    plan = _Plan(motion.skeleton, all_rotations=True, end_sites=end_sites)
+    local, translations = _motion_inputs(motion, plan)
+    pos, rot = _pose(motion.skeleton, plan, local, translations, end_sites=end_sites)
+    return pos.transpose(2, 1, 0).copy(), rot[:, :, plan.rot_rank].transpose(3, 2, 0, 1)
 
 
 def forward_kinematics(motion: Motion, *, end_sites: bool = False) -> np.ndarray:
     """World joint positions (F, J, 3) in file units; (F, J + E, 3) with End Sites appended in joint order."""
-    return forward_kinematics_matrices(motion, end_sites=end_sites)[0]
+    plan = _Plan(motion.skeleton, all_rotations=False, end_sites=end_sites)
+    local, translations = _motion_inputs(motion, plan)
+    pos, _ = _pose(motion.skeleton, plan, local, translations, end_sites=end_sites)
+    return pos.transpose(2, 1, 0).copy()

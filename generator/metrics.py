@@ -1,5 +1,5 @@
-"""Objective motion metrics (docs/motion.md's table): plain numpy functions on Euler angles, rotation matrices
-and forward-kinematics joint positions. `generator.evaluate` applies them to checkpoints on held-out utterances.
+"""Objective motion metrics (docs/motion.md's table): plain numpy functions on Euler angles, rotation
+matrices and forward-kinematics joint positions. `generator.evaluate` applies them to held-out utterances.
 """
 
 from __future__ import annotations
@@ -27,10 +27,10 @@ def _unwrap_deg(angles: np.ndarray) -> np.ndarray:
 def euler_mse_deg2(pred_deg: np.ndarray, true_deg: np.ndarray) -> float:
     """Mean squared error of Euler angles in degrees squared (the paper's Table 1 unit).
 
-    pred_deg, true_deg: (F, ...) angles in degrees, time on axis 0 (e.g. (F, J, 3) from Motion.rotations_deg()).
-    Both are unwrapped along time first, so a joint crossing +-180 degrees is not a 360-degree error; then each
-    channel of the prediction is moved by the whole number of turns (360 k) that best matches the reference, as
-    two unwrapped series can start on different turns of the same angle.
+    pred_deg, true_deg: (F, ...) angles in degrees, time on axis 0 (e.g. (F, J, 3) of Motion.rotations_deg()).
+    Both are unwrapped along time first, so a joint crossing +-180 degrees is not a 360-degree error; then
+    each channel of the prediction is moved by the whole number of turns (360 k) that best matches the
+    reference, as two unwrapped series can start on different turns of the same angle.
     """
     pred = _unwrap_deg(np.asarray(pred_deg, dtype=np.float64))
     true = _unwrap_deg(np.asarray(true_deg, dtype=np.float64))
@@ -135,7 +135,7 @@ def motion_beat_times_s(positions: np.ndarray, *, fps: float) -> np.ndarray:
 def beat_alignment_scores(
     onset_times_s: np.ndarray, beat_times_s: np.ndarray, *, sigma_s: float = BEAT_SIGMA_S
 ) -> np.ndarray:
-    """exp(-d^2 / (2 sigma^2)) for every audio onset, d = distance (s) to the nearest motion beat. -> (n_onsets,)
+    """exp(-d^2 / (2 sigma^2)) per audio onset, d = distance (s) to the nearest motion beat. -> (n_onsets,)
 
     With no motion beats at all every onset scores 0 (d is infinite).
     """
@@ -155,7 +155,7 @@ def beat_alignment_scores(
 def beat_consistency(
     onset_times_s: np.ndarray, beat_times_s: np.ndarray, *, sigma_s: float = BEAT_SIGMA_S
 ) -> float:
-    """Mean over audio onsets of exp(-d^2 / (2 sigma^2)), d the distance to the nearest motion beat (0 to 1)."""
+    """Mean over audio onsets of exp(-d^2 / (2 sigma^2)), d the distance to the nearest motion beat, 0..1."""
     scores = beat_alignment_scores(onset_times_s, beat_times_s, sigma_s=sigma_s)
     if scores.size == 0:
         raise MetricsError("beat_consistency: no audio onsets, the mean over onsets is undefined")

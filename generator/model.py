@@ -13,8 +13,8 @@ Padding. A batch holds whole utterances of different lengths, padded at the end,
 real frame counts. Padded frames never reach a real frame's output:
 - context stacking repeats each utterance's own edge frames (not the padding), as audio.stack_context does;
 - batch norm in training computes its mean and variance over the real frames only (MaskedBatchNorm, below);
-- the recurrent layer runs on packed sequences, so the backward direction starts at each utterance's last real
-  frame;
+- the backward direction of the recurrent layer reads each utterance reversed within its own length, so it
+  starts at the utterance's last real frame;
 - padded output frames are set to zero (the loss masks them anyway).
 
 The simple-RNN baseline. The paper says only "a simple RNN network trained on the same data with the same
@@ -33,7 +33,6 @@ from typing import Any, Literal
 import torch
 from torch import nn
 from torch.nn import functional as F
-from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
 Recurrent = Literal["lstm", "rnn"]
 
@@ -102,6 +101,16 @@ def stack_context(x: torch.Tensor, context: int, lengths: torch.Tensor | None = 
     return windows.permute(0, 2, 3, 1).reshape(B, T, (2 * context + 1) * D)
 
 
+def reverse_within_length(lengths: torch.Tensor, n_frames: int) -> torch.Tensor:
+    """(B, T) time indices that reverse frames 0..length-1 of each utterance and leave its padding in place."""
+    t = torch.arange(n_frames, device=lengths.device)[None, :]
+    return torch.where(t < lengths[:, None], lengths[:, None] - 1 - t, t)
+
+
+def _gather_time(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    return torch.gather(x, 1, idx[:, :, None].expand(-1, -1, x.shape[-1]))
+
+
 class MaskedBatchNorm(nn.BatchNorm1d):
     """Batch norm over the feature axis of (B, T, D) whose training statistics come from real frames only.
 
@@ -144,7 +153,11 @@ class GestureNet(nn.Module):
         )
         rnn_cls = nn.LSTM if cfg.recurrent == "lstm" else nn.RNN
         kwargs = {} if cfg.recurrent == "lstm" else {"nonlinearity": "tanh"}
-        self.recurrent = rnn_cls(H, H, batch_first=True, bidirectional=cfg.bidirectional, **kwargs)
+        # a bidirectional layer as two one-directional ones: the backward one reads each utterance reversed
+        # within its own length, so on padded batches it starts at the last real frame without packing
+        # (torch's packed-sequence backward on CPU costs time quadratic in the utterance length)
+        self.recurrent = rnn_cls(H, H, batch_first=True, **kwargs)
+        self.recurrent_backward = rnn_cls(H, H, batch_first=True, **kwargs) if cfg.bidirectional else None
         self.recurrent_bn = MaskedBatchNorm(H, eps=cfg.bn_eps, momentum=cfg.bn_momentum)
         self.dropout = nn.Dropout(cfg.dropout)
         self.out = nn.Linear(H, n_out)
@@ -177,13 +190,10 @@ class GestureNet(nn.Module):
 
     def sequence_layers(self, h: torch.Tensor, lengths: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """The recurrent layer over whole utterances and the output layer: (B, T, H) -> (B, T, n_out)."""
-        T = h.shape[1]
-        packed = pack_padded_sequence(h, lengths.cpu(), batch_first=True, enforce_sorted=False)
-        r, _ = self.recurrent(packed)
-        r, _ = pad_packed_sequence(r, batch_first=True, total_length=T)  # (B, T, H * directions)
-        if self.cfg.bidirectional:
-            r = (
-                r[..., : self.cfg.hidden_units] + r[..., self.cfg.hidden_units :]
-            )  # forward + backward: (B, T, H)
+        r, _ = self.recurrent(h)  # (B, T, H); padding comes after the real frames, so it never reaches them
+        if self.recurrent_backward is not None:
+            rev = reverse_within_length(lengths, h.shape[1])  # (B, T) time indices
+            rb, _ = self.recurrent_backward(_gather_time(h, rev))
+            r = r + _gather_time(rb, rev)  # forward + backward outputs summed: (B, T, H)
         h = self.dropout(self.recurrent_bn(r, mask))
         return self.out(h) * mask[..., None]  # (B, T, n_out)

@@ -159,10 +159,15 @@ def _presets() -> dict[str, Preset]:
     rnn = replace(
         paper, name="rnn-baseline", model=replace(paper.model, recurrent="rnn", bidirectional=False)
     )
-    # the demo corpus (generator/democorpus.py) on a CPU in minutes: the paper's features and network, a short
-    # schedule with a larger step size
-    demo = Preset("demo", train=TrainConfig(epochs=30, batch_size=4, learning_rate=2e-3, grad_clip_norm=5.0))
-    demo_rnn = replace(demo, name="demo-rnn", model=rnn.model)
+    # the demo corpus (generator/democorpus.py) on a CPU in minutes: 20 ms steps with +-12 frames (+-0.24 s,
+    # about the paper's +-0.25 s), 128 units, a short schedule with a larger step size
+    demo = Preset(
+        "demo",
+        features=replace(paper.features, hop_s=0.02, context=12),
+        model=replace(paper.model, hidden_units=128),
+        train=TrainConfig(epochs=30, batch_size=4, learning_rate=2e-3, grad_clip_norm=5.0),
+    )
+    demo_rnn = replace(demo, name="demo-rnn", model=replace(demo.model, recurrent="rnn", bidirectional=False))
     demo_sixd = replace(demo, name="demo-sixd", target=TargetConfig(representation="sixd"))
     demo_sixd_fk = replace(
         demo, name="demo-sixd-fk", target=TargetConfig(representation="sixd", fk_loss_weight=0.1)

@@ -49,16 +49,31 @@ def _matrices(m: np.ndarray, name: str = "matrix") -> np.ndarray:
     return m
 
 
-def _axis_matrix(axis: int, angle_rad: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation by angle_rad (...) about axis 0/1/2 (right-handed, column vectors)."""
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    m = np.zeros(angle_rad.shape + (3, 3))
-    j, k = (axis + 1) % 3, (axis + 2) % 3
-    m[..., axis, axis] = 1.0
-    m[..., j, j] = c
-    m[..., k, k] = c
-    m[..., k, j] = s
-    m[..., j, k] = -s
+def euler_matrix_entries(angles_rad: Sequence[np.ndarray], order: str) -> list[list[np.ndarray]]:
+    """The nine entries m[r][c] of euler_to_matrix for angle arrays (a, b, c) in RADIANS, in `order`.
+
+    For component-first callers (forward kinematics over (J, F) blocks) that want no (..., 3, 3) array.
+    The closed form of R_i(a) R_j(b) R_k(c); for an odd order (XZY, YXZ, ZYX) it is the even form mirrored,
+    which flips the sign of every sine.
+    """
+    i, j, k = _axes_of(order)
+    s = 1.0 if (j - i) % 3 == 1 else -1.0
+    a, b, c = (np.asarray(x, dtype=np.float64) for x in angles_rad)
+    ca, cb, cc = np.cos(a), np.cos(b), np.cos(c)
+    sa, sb, sc = np.sin(a), np.sin(b), np.sin(c)
+    if s < 0:
+        sa, sb, sc = -sa, -sb, -sc
+    sa_sb, ca_sb = sa * sb, ca * sb
+    m: list[list[np.ndarray]] = [[None] * 3 for _ in range(3)]  # type: ignore[list-item]
+    m[i][i] = cb * cc
+    m[i][j] = -cb * sc
+    m[i][k] = sb
+    m[j][i] = ca * sc + sa_sb * cc
+    m[j][j] = ca * cc - sa_sb * sc
+    m[j][k] = -sa * cb
+    m[k][i] = sa * sc - ca_sb * cc
+    m[k][j] = sa * cc + ca_sb * sc
+    m[k][k] = ca * cb
     return m
 
 
@@ -68,10 +83,13 @@ def euler_to_matrix(angles_deg: np.ndarray, order: str) -> np.ndarray:
     BVH semantics: intrinsic rotations, R = R_first @ R_second @ R_third, equal to scipy's
     Rotation.from_euler(order, angles, degrees=True) with an uppercase order.
     """
-    axes = _axes_of(order)
     rad = np.deg2rad(_last_axis(angles_deg, 3, "angles_deg"))
-    first, second, third = (_axis_matrix(a, rad[..., n]) for n, a in enumerate(axes))
-    return first @ second @ third
+    entries = euler_matrix_entries((rad[..., 0], rad[..., 1], rad[..., 2]), order)
+    out = np.empty(rad.shape[:-1] + (3, 3))
+    for r in range(3):
+        for c in range(3):
+            out[..., r, c] = entries[r][c]
+    return out
 
 
 def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:

@@ -1,22 +1,6 @@
-"""Cut long recordings (NAME.wav + NAME.bvh of the same length) into utterances at pauses.
-
-The step before the dataset layer for Trinity/GENEA/BEAT/ZEGGS-style takes of minutes: `python -m generator
-segment SRC DST --min-s A --max-s B` writes DST/speech/NAME_000.wav + DST/motion/NAME_000.bvh (the paper's
-layout) and DST/segments.json saying where each utterance came from and what was left out.
-
-How cuts are chosen (SegmentConfig holds the numbers):
-1. Level: RMS of 25 ms frames every 10 ms, in dB relative to the 95th percentile frame of the recording; a
-   frame is silent below `threshold_db`. Silent runs of at least `min_pause_s` are pauses; leading and
-   trailing silence counts as a pause of any length.
-2. Pauses longer than `max_silence_s` are gaps: the utterances on either side keep `margin_s` of the
-   silence and the rest is left out (listed in segments.json). Speech between gaps is a stretch.
-3. Within a stretch, cut in the middle of the first pause that leaves at least `min_s` behind and at least
-   `min_s` ahead, as long as the utterance stays within `max_s`; where no pause qualifies within `max_s`,
-   cut at the quietest 10 ms frame of the allowed window. Every utterance is then min_s..max_s long.
-   Stretches shorter than `min_s` are left out and listed.
-4. Audio is cut at the nearest sample and motion at the nearest frame of each cut's start; the motion gets
-   round(audio duration * fps) + 1 frames, so its duration (n_frames - 1) / fps is within half a frame of the
-   audio's.
+"""Cut long recordings (NAME.wav + NAME.bvh of the same length) into utterances at pauses, before the dataset
+layer: `python -m generator segment SRC DST` writes DST/speech + DST/motion (the paper's layout) and
+DST/segments.json (where each utterance came from, what was left out). `find_cuts` states the rule.
 """
 
 from __future__ import annotations
@@ -117,7 +101,21 @@ def _runs(mask: np.ndarray) -> np.ndarray:
 
 
 def find_cuts(levels_db: np.ndarray, duration_s: float, cfg: SegmentConfig) -> tuple[list[Cut], list[Cut]]:
-    """(utterances, left out) from frame levels (T,) at cfg.hop_s of a recording lasting duration_s."""
+    """(utterances, left out) from frame levels (T,) at cfg.hop_s of a recording lasting duration_s.
+
+    1. Level (frame_levels_db): RMS of 25 ms frames every 10 ms, in dB relative to the 95th percentile frame
+       of the recording; a frame is silent below `threshold_db`. Silent runs of at least `min_pause_s` are
+       pauses; leading and trailing silence counts as a pause of any length.
+    2. Pauses longer than `max_silence_s` are gaps: the utterances on either side keep `margin_s` of the
+       silence and the rest is left out (listed in segments.json). Speech between gaps is a stretch.
+    3. Within a stretch, cut in the middle of the first pause that leaves at least `min_s` behind and at least
+       `min_s` ahead, as long as the utterance stays within `max_s`; where no pause qualifies within `max_s`,
+       cut at the quietest 10 ms frame of the allowed window. Every utterance is then min_s..max_s long.
+       Stretches shorter than `min_s` are left out and listed.
+    4. (segment_recording) Audio is cut at the nearest sample and motion at the nearest frame of each cut's
+       start; the motion gets round(audio duration * fps) + 1 frames, so its duration (n_frames - 1) / fps is
+       within half a frame of the audio's.
+    """
     hop = cfg.hop_s
     silent = levels_db < float(np.percentile(levels_db, 95)) + cfg.threshold_db
     n = levels_db.size

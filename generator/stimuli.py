@@ -1,5 +1,5 @@
-"""The study's stimuli (issue 4): for held-out utterances, loudness-normalised speech and original, predicted and
-mismatched BVH motion, with manifest.json (docs/manifest.md), the contract `study load-stimuli` reads.
+"""The study's stimuli (issue 4): for held-out utterances, loudness-normalised speech and original, predicted
+and mismatched BVH motion, with manifest.json (docs/manifest.md), the contract `study load-stimuli` reads.
 `python -m generator stimuli` writes a folder; `python -m generator check-stimuli` re-verifies one.
 """
 
@@ -9,6 +9,7 @@ import argparse
 import hashlib
 import json
 import logging
+import math
 import os
 import shutil
 import sys
@@ -70,7 +71,7 @@ class StimuliConfig:
     silence_gate_db: float = 40.0
     silence_floor_dbfs: float = -70.0
     loudness_frame_s: float = 0.05
-    # a recorded motion may outlast its audio by this much (file ends rounded differently); it is cut at its end
+    # a recording may outlast its audio by this much (file ends rounded differently); it is cut at its end
     max_original_trim_s: float = 0.05
     # seeded randomness among donors whose length gaps differ by less than this
     donor_jitter_s: float = 0.25
@@ -98,14 +99,16 @@ class StimuliConfig:
             )
         if not self.silence_gate_db > 0 or not self.silence_floor_dbfs < self.target_dbfs:
             raise StimuliError(
-                f"need silence_gate_db > 0 (got {self.silence_gate_db}) and silence_floor_dbfs below the target "
+                f"need silence_gate_db > 0 (got {self.silence_gate_db}) and silence_floor_dbfs below the "
+                f"target"
                 f"(got {self.silence_floor_dbfs} vs {self.target_dbfs})"
             )
         if not 0 < self.loudness_frame_s <= 1:
             raise StimuliError(f"loudness_frame_s must be in (0, 1] s, got {self.loudness_frame_s}")
         if self.max_original_trim_s < 0 or self.donor_jitter_s < 0:
             raise StimuliError(
-                f"max_original_trim_s ({self.max_original_trim_s}) and donor_jitter_s ({self.donor_jitter_s}) "
+                f"max_original_trim_s ({self.max_original_trim_s}) and donor_jitter_s "
+                f"({self.donor_jitter_s}) "
                 "must be >= 0"
             )
 
@@ -130,7 +133,8 @@ def active_level_dbfs(audio: np.ndarray, *, sr: int, cfg: StimuliConfig, source:
     active = (power_db >= power_db.max() - cfg.silence_gate_db) & (power_db > cfg.silence_floor_dbfs)
     if not active.any():
         raise StimuliError(
-            f"{source}: no {cfg.loudness_frame_s * 1000:g} ms frame is louder than {cfg.silence_floor_dbfs} dBFS "
+            f"{source}: no {cfg.loudness_frame_s * 1000:g} ms frame is louder than "
+            f"{cfg.silence_floor_dbfs} dBFS "
             f"(loudest {power_db.max():.1f} dBFS): silent audio cannot be loudness-normalised"
         )
     return float(_db(power[active].mean()))
@@ -139,10 +143,10 @@ def active_level_dbfs(audio: np.ndarray, *, sr: int, cfg: StimuliConfig, source:
 def normalise_loudness(
     clips: Mapping[str, np.ndarray], *, sr: Mapping[str, int], cfg: StimuliConfig
 ) -> tuple[dict[str, np.ndarray], float]:
-    """Scale every mono clip (n_samples,) to one common active RMS level; returns the clips and that level (dBFS).
+    """Scale mono clips (n_samples,) to one common active RMS level; returns the clips and the level (dBFS).
 
-    The level is cfg.target_dbfs unless a clip's peak would then pass cfg.peak_ceiling_dbfs; then the whole set
-    is set lower, to the highest level at which every clip's peak stays under the ceiling (logged).
+    The level is cfg.target_dbfs unless a clip's peak would then pass cfg.peak_ceiling_dbfs; then the whole
+    set is set lower, to the highest level at which every clip's peak stays under the ceiling (logged).
     """
     levels = {name: active_level_dbfs(x, sr=sr[name], cfg=cfg, source=name) for name, x in clips.items()}
     peaks = {name: float(20.0 * np.log10(max(float(np.max(np.abs(x))), 1e-15))) for name, x in clips.items()}
@@ -193,11 +197,11 @@ def choose_donors(
 ) -> dict[str, str]:
     """Give every utterance in need_frames a distinct donor whose motion has at least as many frames.
 
-    need_frames: utterance -> frames its mismatched motion must have. pools: donor name -> frames available, in
-    order of preference (first the held-out utterances themselves, then other non-training ones); a later pool
-    is used only as often as needed. Within that, the total length gap (s) is minimal up to a seeded jitter of
-    at most jitter_s per pair, so the choice varies with the seed only among donors of similar length. Never
-    the utterance itself. Raises StimuliError when no such assignment exists, naming the utterances.
+    need_frames: utterance -> frames its mismatched motion must have. pools: donor name -> frames available,
+    in order of preference (first the held-out utterances themselves, then other non-training ones); a later
+    pool is used only as often as needed. Within that, the total length gap (s) is minimal up to a seeded
+    jitter of at most jitter_s per pair, so the choice varies with the seed only among donors of similar
+    length. Never the utterance itself. Raises StimuliError when no such assignment exists, naming why.
     """
     from scipy.optimize import linear_sum_assignment
 
@@ -222,7 +226,9 @@ def choose_donors(
             )
             raise StimuliError(
                 f"no donor long enough for {name}: it needs a motion of at least {need_frames[name]} frames "
-                f"({(need_frames[name] - 1) / fps:.3f} s at {fps:g} fps) from another non-training utterance; {other}"
+                f"({(need_frames[name] - 1) / fps:.3f} s at {fps:g} fps) from another non-training "
+                "utterance; "
+                f"{other}"
             )
     jitter = np.random.default_rng([seed, 0xD0]).uniform(0.0, jitter_s, size=gap_s.shape)
     # a later pool costs more than any assignment within earlier pools can, so it is used only when needed
@@ -288,20 +294,39 @@ def _is_sha256(value: Any) -> bool:
     return isinstance(value, str) and len(value) == 64 and all(c in "0123456789abcdef" for c in value)
 
 
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _number_problems(
+    entry: dict[str, Any], where: str, *, counts: Sequence[str] = (), positive: Sequence[str] = (),
+    non_negative: Sequence[str] = (),
+) -> list[str]:  # fmt: skip
+    """Fields that are not numbers of the kind the schema says (a bool is not a number here)."""
+    checks = [
+        (k, "an integer >= 1", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1)
+        for k in counts
+    ]
+    checks += [(k, "a number > 0", lambda v: _is_number(v) and v > 0) for k in positive]
+    checks += [(k, "a number >= 0", lambda v: _is_number(v) and v >= 0) for k in non_negative]
+    return [f"{where}: {k} {entry[k]!r} is not {kind}" for k, kind, ok in checks if not ok(entry[k])]
+
+
 def manifest_problems(manifest: Any, source: str = MANIFEST_NAME) -> list[str]:
-    """Schema problems of a parsed manifest (keys, types, names, conditions, donors); [] when it is well-formed."""
+    """Schema problems of a parsed manifest (keys, types, names, conditions, donors); [] when well-formed."""
     problems = _key_problems(manifest, MANIFEST_KEYS, source)
     if not isinstance(manifest, dict):
         return problems
     if manifest.get("schema_version") != SCHEMA_VERSION:
         return [
-            f"{source}: schema_version {manifest.get('schema_version')!r} is not {SCHEMA_VERSION}, the one known"
+            f"{source}: schema_version {manifest.get('schema_version')!r} is not {SCHEMA_VERSION}, "
+            "the one known"
         ]
     if problems:
         return problems
     problems += _key_problems(manifest["generator"], GENERATOR_KEYS, f"{source}: generator")
     fps = manifest["fps"]
-    if not isinstance(fps, int | float) or isinstance(fps, bool) or not fps > 0:
+    if not _is_number(fps) or not fps > 0:
         problems.append(f"{source}: fps {fps!r} is not a positive number")
     if manifest["conditions"] != list(CONDITIONS):
         problems.append(f"{source}: conditions {manifest['conditions']!r}, expected {list(CONDITIONS)}")
@@ -326,6 +351,8 @@ def manifest_problems(manifest: Any, source: str = MANIFEST_NAME) -> list[str]:
             problems.append(
                 f"{where}.audio: sha256 {utt['audio']['sha256']!r} is not 64 lowercase hex digits"
             )
+        problems += _number_problems(utt, where, non_negative=("duration_s",))
+        problems += _number_problems(utt["audio"], f"{where}.audio", counts=("sr", "n_samples"))
     if len(set(names)) != len(names):
         problems.append(
             f"{source}: utterances listed twice: {sorted({n for n in names if names.count(n) > 1})}"
@@ -356,6 +383,8 @@ def manifest_problems(manifest: Any, source: str = MANIFEST_NAME) -> list[str]:
             problems.append(p)
         if not _is_sha256(stim["sha256"]):
             problems.append(f"{where}: sha256 {stim['sha256']!r} is not 64 lowercase hex digits")
+        problems += _number_problems(stim, where, counts=("n_frames",), positive=("fps",),
+                                     non_negative=("duration_s",))  # fmt: skip
     for utt in names:
         missing = [c for c in CONDITIONS if (utt, c) not in seen]
         if missing:
@@ -366,7 +395,7 @@ def manifest_problems(manifest: Any, source: str = MANIFEST_NAME) -> list[str]:
 def check_stimuli(folder: str | Path) -> list[str]:
     """Re-verify a stimulus folder against its manifest: every file's presence, sha256, format and length.
 
-    Returns one line per problem, each naming the file (and the expected vs found values); [] when all is well.
+    Returns one line per problem, each naming the file (and expected vs found values); [] when all is well.
     Checks: the manifest schema; each WAV is 16-bit PCM mono with the sr and n_samples listed; each BVH reads,
     has the listed fps and n_frames, lasts within one frame of its audio, and all share one skeleton.
     """
@@ -411,7 +440,8 @@ def check_stimuli(folder: str | Path) -> list[str]:
         expected = ("WAV", "PCM_16", 1, audio["sr"], audio["n_samples"])
         if found != expected:
             problems.append(
-                f"{path}: format, subtype, channels, sr, n_samples are {found}, the manifest expects {expected}"
+                f"{path}: format, subtype, channels, sr, n_samples are {found}, the manifest expects "
+                f"{expected}"
             )
         if abs(audio["n_samples"] / audio["sr"] - utt["duration_s"]) > 1e-5:
             problems.append(
@@ -444,7 +474,8 @@ def check_stimuli(folder: str | Path) -> list[str]:
         audio_s = audio_duration.get(stim["utterance"])
         if audio_s is not None and not _within_one_frame(motion.n_frames, fps, audio_s):
             problems.append(
-                f"{path}: lasts {(motion.n_frames - 1) / fps:.4f} s ({motion.n_frames} frames at {fps:g} fps), "
+                f"{path}: lasts {(motion.n_frames - 1) / fps:.4f} s ({motion.n_frames} frames at "
+                f"{fps:g} fps), "
                 f"its audio {audio_s:.4f} s: more than one frame apart"
             )
         if reference is None:
@@ -508,30 +539,26 @@ def _files_to_replace(out_dir: Path, study_id: str, *, force: bool) -> list[Path
     unlisted = [e for e in entries if e not in listed]
     if unlisted:
         raise StimuliError(
-            f"{out_dir} holds {len(unlisted)} files not in its manifest (e.g. {unlisted[:3]}); not replacing it"
+            f"{out_dir} holds {len(unlisted)} files not in its manifest (e.g. {unlisted[:3]}); "
+            "not replacing it"
         )
     return [out_dir / e for e in entries]
 
 
 def _install(staging: Path, out_dir: Path, old_files: list[Path], study_id: str) -> None:
-    """Move a verified staging folder's contents into out_dir, deleting the previous run's files first."""
+    """Put a verified staging folder in out_dir's place. A folder already there (empty, or holding only the
+    files of the same study's previous run, `old_files`) is moved aside first and deleted after, so a failure
+    part-way never leaves a mixture of two sets."""
+    aside = None
+    if out_dir.exists():
+        aside = out_dir.with_name(f".{out_dir.name}.old-{os.getpid()}")
+        os.replace(out_dir, aside)
+    os.replace(staging, out_dir)
+    if aside is not None:
+        shutil.rmtree(aside)
     if old_files:
-        for path in old_files:
-            path.unlink()
-        for sub in sorted(
-            (p for p in out_dir.rglob("*") if p.is_dir()), key=lambda p: len(p.parts), reverse=True
-        ):
-            if not any(sub.iterdir()):
-                sub.rmdir()
-        log.warning(
-            "replaced study %r in %s: deleted the %d files of the previous run",
-            study_id,
-            out_dir,
-            len(old_files),
-        )
-    out_dir.mkdir(parents=True, exist_ok=True)
-    for entry in staging.iterdir():
-        os.replace(entry, out_dir / entry.name)
+        log.warning("replaced study %r in %s: deleted the %d files of the previous run", study_id, out_dir,
+                    len(old_files))  # fmt: skip
 
 
 def _display_fps(motions: Mapping[str, Any], requested: float | None, dataset_dir: Path) -> float:
@@ -569,7 +596,7 @@ def check_checkpoint(
         )
 
 
-def _predict(gen: Any, generate_motion: Any, audio: np.ndarray, *, sr: int, fps: float, n_frames: int,
+def predict_for_audio(gen: Any, audio: np.ndarray, *, sr: int, fps: float, n_frames: int,
              postprocess: str) -> Any:  # fmt: skip
     """The model's motion for `audio`, exactly n_frames long at fps.
 
@@ -577,13 +604,40 @@ def _predict(gen: Any, generate_motion: Any, audio: np.ndarray, *, sr: int, fps:
     resampling to fps floors once more; so the audio is given a tail of silence of one hop plus two display
     frames, and the prediction is cut at the audio's frame count.
     """
+    from generator.infer import generate_motion
+
     tail = np.zeros(int(np.ceil((gen.preset.features.hop_s + 2.0 / fps) * sr)), dtype=np.float32)
     motion = generate_motion(gen, np.concatenate([audio, tail]), sr=sr, fps=fps, postprocess=postprocess)
     if motion.n_frames < n_frames:
-        raise StimuliError(
-            f"the model gave {motion.n_frames} frames at {fps:g} fps for audio of {n_frames} frames"
-        )
+        raise StimuliError(f"the model gave {motion.n_frames} frames at {fps:g} fps for audio of {n_frames}")
     return motion.slice_frames(0, n_frames)
+
+
+def _cut_original(motion: Any, n_frames: int, *, cfg: StimuliConfig, source: Path) -> Any:
+    """The recording at the display fps, cut at its end to its audio's n_frames when it is a little longer."""
+    excess = motion.n_frames - n_frames
+    if excess <= 0:
+        return motion
+    fps = motion.fps
+    if excess / fps > cfg.max_original_trim_s + 1e-9:
+        raise StimuliError(
+            f"{source}: the motion is {excess} frames ({excess / fps:.3f} s) longer than its audio "
+            f"({(n_frames - 1) / fps:.3f} s), more than max_original_trim_s = {cfg.max_original_trim_s} s"
+        )
+    log.info("%s: cut %d frames at its end to its audio's %d frames", source, excess, n_frames)
+    return motion.slice_frames(0, n_frames)
+
+
+def _check_written_motion(motion: Any, where: str, *, fps: float, duration_s: float, skeleton: Any) -> None:
+    if abs(motion.fps - fps) > _FPS_REL_TOL * fps:
+        raise StimuliError(f"{where}: motion at {motion.fps:g} fps, the display rate is {fps:g}")
+    if diff := skeleton.difference(motion.skeleton, offsets_atol=_OFFSET_ATOL):
+        raise StimuliError(f"{where}: skeleton differs from the recorded one: {diff}")
+    if not _within_one_frame(motion.n_frames, fps, duration_s):
+        raise StimuliError(
+            f"{where}: {motion.n_frames} frames ({motion.duration_s:.4f} s) at {fps:g} fps, but the audio "
+            f"lasts {duration_s:.4f} s: more than one frame apart"
+        )
 
 
 def make_stimuli(
@@ -608,7 +662,7 @@ def make_stimuli(
     from generator.audio import check_wav, load_wav, n_frames_for_duration
     from generator.bvh import read_bvh, write_bvh
     from generator.dataset import find_recordings, load_split
-    from generator.infer import generate_motion, load_checkpoint
+    from generator.infer import load_checkpoint
     from generator.rotations import resample_motion
 
     dataset_dir, checkpoint, out_dir = Path(dataset_dir), Path(checkpoint), Path(out_dir)
@@ -634,63 +688,38 @@ def make_stimuli(
 
     raw_audio, sr = {}, {}
     for name in selected:
-        sr[name] = int(check_wav(recordings[name].wav_path).samplerate)
+        sr[name] = check_wav(recordings[name].wav_path).sr
         raw_audio[name] = load_wav(recordings[name].wav_path, sr=sr[name])  # (n_samples,) at its own rate
     need = {name: n_frames_for_duration(raw_audio[name].size / sr[name], fps) for name in selected}
     pools = [{n: display[n].n_frames for n in names} for names in (selected, others, split.val)]
     donors = choose_donors(need, pools, fps=fps, seed=cfg.seed, jitter_s=cfg.donor_jitter_s)
     audio, level_dbfs = normalise_loudness(raw_audio, sr=sr, cfg=cfg)
 
-    staging = Path(
-        tempfile.mkdtemp(
-            prefix=f".{out_dir.name}.partial-", dir=out_dir.parent if out_dir.parent.exists() else None
-        )
-    )
+    # staged beside out_dir, on its file system, so that installing it is a rename
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
     try:
         utterances, stimuli = [], []
         for name in tqdm(selected, desc="stimuli", unit="utt", disable=not progress):
             duration_s = raw_audio[name].size / sr[name]
-            original = display[name]
-            excess = original.n_frames - need[name]
-            if excess > 0:
-                if excess / fps > cfg.max_original_trim_s + 1e-9:
-                    raise StimuliError(
-                        f"{recordings[name].bvh_path}: the motion lasts {original.duration_s:.3f} s, its audio "
-                        f"{duration_s:.3f} s: {excess} frames ({excess / fps:.3f} s) longer, more than "
-                        f"max_original_trim_s = {cfg.max_original_trim_s} s"
-                    )
-                log.info(
-                    "%s: original cut by %d frames at its end to its audio's %d frames",
-                    name,
-                    excess,
-                    need[name],
-                )
-                original = original.slice_frames(0, need[name])
             donor = donors[name]
             motions = {
-                "original": original,
-                "predicted": _predict(
+                "original": _cut_original(
+                    display[name], need[name], cfg=cfg, source=recordings[name].bvh_path
+                ),
+                "predicted": predict_for_audio(
                     gen,
-                    generate_motion,
                     raw_audio[name],
                     sr=sr[name],
                     fps=fps,
                     n_frames=need[name],
                     postprocess=cfg.postprocess,
-                ),  # fmt: skip
+                ),
                 "mismatched": display[donor].slice_frames(0, need[name]),  # frames deleted from its END
             }
             for cond, motion in motions.items():
-                where = f"{name}/{cond}"
-                if abs(motion.fps - fps) > _FPS_REL_TOL * fps:
-                    raise StimuliError(f"{where}: motion at {motion.fps:g} fps, the display rate is {fps:g}")
-                if diff := original.skeleton.difference(motion.skeleton, offsets_atol=_OFFSET_ATOL):
-                    raise StimuliError(f"{where}: skeleton differs from the recorded one: {diff}")
-                if not _within_one_frame(motion.n_frames, fps, duration_s):
-                    raise StimuliError(
-                        f"{where}: {motion.n_frames} frames ({motion.duration_s:.4f} s) at {fps:g} fps, the audio "
-                        f"lasts {duration_s:.4f} s: more than one frame apart"
-                    )
+                _check_written_motion(motion, f"{name}/{cond}", fps=fps, duration_s=duration_s,
+                                      skeleton=display[name].skeleton)  # fmt: skip
             wav_rel = f"audio/{name}.wav"
             _write_wav(staging / wav_rel, audio[name], sr[name])
             utterances.append({
@@ -706,7 +735,8 @@ def make_stimuli(
                 n = motions[cond].n_frames
                 stimuli.append({
                     "id": f"{name}/{cond}", "utterance": name, "condition": cond, "path": rel,
-                    "sha256": sha256_file(staging / rel), "duration_s": (n - 1) / fps, "fps": fps, "n_frames": n,
+                    "sha256": sha256_file(staging / rel), "duration_s": (n - 1) / fps, "fps": fps,
+                    "n_frames": n,
                     "donor": donor if cond == "mismatched" else None,
                 })  # fmt: skip
         manifest = {
@@ -738,7 +768,7 @@ def make_stimuli(
     return manifest
 
 
-# --------------------------------------------------------------------------------------------------------- CLI
+# ------------------------------------------------------------------------------------------------------ CLI
 
 
 def add_stimuli_arguments(parser: argparse.ArgumentParser) -> None:
@@ -755,12 +785,12 @@ def add_stimuli_arguments(parser: argparse.ArgumentParser) -> None:
         "--fps", type=float, default=None, help="display frame rate (default: the recorded one)"
     )
     parser.add_argument("--postprocess", choices=POSTPROCESS_CHOICES, default="paper",
-                        help="post-processing of the predicted motion (default: the paper's, reduce fps + slerp)")  # fmt: skip
+                        help="predicted motion post-processing (default: paper)")  # fmt: skip
     parser.add_argument(
         "--study-id", default=None, help="name of the stimulus set (default: the dataset folder's)"
     )
     parser.add_argument("--target-dbfs", type=float, default=StimuliConfig.target_dbfs,
-                        help="RMS level of the non-silent audio frames (default %(default)s dBFS)")  # fmt: skip
+                        help="RMS level of the non-silent audio (default %(default)s dBFS)")  # fmt: skip
     parser.add_argument("--force", action="store_true", help="replace a folder holding the SAME study id")
 
 

@@ -650,6 +650,50 @@ def train(
     )
 
 
+def untrained_checkpoint(
+    preset: Preset, skeleton: Skeleton, *, seed: int = 0, template_values: np.ndarray | None = None
+) -> dict[str, Any]:
+    """A checkpoint dict with freshly initialised weights, for timing and plumbing without a dataset.
+
+    The normaliser is the identity and the template pose `template_values` (C,) (zeros if not given);
+    save it with torch.save and load it with infer.load_checkpoint like a trained one.
+    """
+    torch.manual_seed(seed)
+    joints = predicted_joints(skeleton, preset)
+    n_out = len(joints) * preset.target.width
+    model = GestureNet(
+        preset.model, n_mfcc=preset.features.n_mfcc, context=preset.features.context, n_out=n_out
+    )
+    n_mfcc = preset.features.n_mfcc
+    template = (
+        np.zeros(skeleton.n_channels) if template_values is None else np.asarray(template_values, float)
+    )
+    if template.shape != (skeleton.n_channels,):
+        raise TrainError(
+            f"template_values has shape {template.shape}, the skeleton has {skeleton.n_channels} channels"
+        )
+    norm = Normaliser(torch.zeros(n_mfcc), torch.ones(n_mfcc), torch.zeros(n_out), torch.ones(n_out))
+    return {
+        "format": CHECKPOINT_FORMAT,
+        "format_version": CHECKPOINT_VERSION,
+        "preset": preset.to_dict(),
+        "seed": seed,
+        "dataset": None,
+        "split": {"train": [], "val": [], "test": []},
+        "normaliser": norm.to_dict(),
+        "skeleton": skeleton_to_dict(skeleton),
+        "predicted_joints": [skeleton.names[j] for j in joints],
+        "excluded_joints": [n for n in skeleton.names if preset.target.excludes(n)],
+        "template_values": torch.as_tensor(template),
+        "frame_time_s": 1.0 / preset.features.fps,
+        "n_out": n_out,
+        "mean_pose_val_euler_deg2": math.nan,
+        "model_state": model.state_dict(),
+        "epoch": 0,
+        "history": [],
+    }
+
+
 # --------------------------------------------------------------------------------------------------------
 # command line
 

@@ -1,5 +1,6 @@
-"""The perceptual study web app (Flask): reads the generator's stimulus manifest, runs counterbalanced trials and
-writes the ratings that `analysis` reads (docs/export.md). `flask --app study run` / gunicorn 'study:create_app()'.
+"""The perceptual study web app (Flask): reads the generator's stimulus manifest, runs counterbalanced trials
+and writes the ratings that `analysis` reads (docs/export.md). `flask --app study run` / gunicorn
+'study:create_app()'.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ csrf = CSRFProtect()
 
 
 def create_app(test_config: dict | None = None) -> Flask:
-    """Config (defaults, STUDY_* environment, test_config), database, CSRF, blueprints, CLI, error handlers."""
+    """Config (defaults, STUDY_* environment, test_config), database, CSRF, blueprints, CLI, errors."""
     app = Flask(
         __name__,
         template_folder="../templates",
@@ -35,7 +36,8 @@ def create_app(test_config: dict | None = None) -> Flask:
         RESEARCHER_PASSWORD=None,
         VENDOR_DIR=str(REPO / "node_modules"),
         MAX_CONTENT_LENGTH=MAX_BODY_BYTES,
-        WTF_CSRF_TIME_LIMIT=None,  # the token lives as long as the session: a slow participant must not lose a page
+        # the CSRF token lives as long as the session: a slow participant must not lose a page
+        WTF_CSRF_TIME_LIMIT=None,
         SESSION_COOKIE_HTTPONLY=True,
         SESSION_COOKIE_SAMESITE="Lax",
         SESSION_COOKIE_NAME="study_session",

@@ -14,7 +14,7 @@ from datetime import datetime, timedelta
 from pathlib import Path
 
 from flask import current_app
-from sqlalchemy import func, or_, select, update
+from sqlalchemy import func, insert, or_, select, update
 from sqlalchemy.orm import Session
 
 from study.db import get_session, write_transaction
@@ -94,11 +94,12 @@ def start_participant(
     user_agent: str | None = None,
     now: datetime | None = None,
 ) -> str:
-    """Reserve the least-filled list and create the participant's trials; returns the participant's public id."""
+    """Reserve the least-filled list, create the participant's trials; returns the public id."""
     definition = study.definition
     with write_transaction() as session:
         now = now or utcnow()
-        # serialises allocations on PostgreSQL; on SQLite the IMMEDIATE transaction already holds the write lock
+        # serialises allocations on PostgreSQL; on SQLite the IMMEDIATE transaction already holds the write
+        # lock
         session.execute(select(Study.id).where(Study.id == study.pk).with_for_update()).one()
         if recruitment_id is not None:
             taken = session.scalars(
@@ -153,24 +154,32 @@ def start_participant(
             ).all()
         }
         layout = arrangements(definition.design, list_id, definition.n_trials)  # per utterance: (l, c, r)
-        for trial_index, u in enumerate(order):
-            utt = utterances[u]
-            trial = Trial(
-                participant=participant,
-                trial_index=trial_index,
-                utterance_pk=utt.id,
-                audio_token=secrets.token_urlsafe(18),
-            )
-            session.add(trial)
-            for slot, condition_index in enumerate(layout[u]):
-                stim = stimuli[(utt.id, definition.conditions[condition_index])]
-                session.add(
-                    TrialSlot(
-                        trial=trial,
-                        slot=slot,
-                        position=POSITIONS[slot],
-                        stimulus_pk=stim.id,
-                        media_token=secrets.token_urlsafe(18),
-                    )
-                )
+        session.flush()  # the participant's id, for the bulk inserts below
+        # two bulk INSERTs rather than 60 ORM objects: allocation holds the study-wide lock, so keep it short
+        trial_ids = session.scalars(
+            insert(Trial).returning(Trial.id, sort_by_parameter_order=True),
+            [
+                {
+                    "participant_pk": participant.id,
+                    "trial_index": trial_index,
+                    "utterance_pk": utterances[u].id,
+                    "audio_token": secrets.token_urlsafe(18),
+                }
+                for trial_index, u in enumerate(order)
+            ],
+        ).all()
+        session.execute(
+            insert(TrialSlot),
+            [
+                {
+                    "trial_pk": trial_id,
+                    "slot": slot,
+                    "position": POSITIONS[slot],
+                    "stimulus_pk": stimuli[(utterances[u].id, definition.conditions[condition_index])].id,
+                    "media_token": secrets.token_urlsafe(18),
+                }
+                for trial_id, u in zip(trial_ids, order, strict=True)
+                for slot, condition_index in enumerate(layout[u])
+            ],
+        )
         return participant.public_id

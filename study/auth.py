@@ -44,7 +44,7 @@ def set_researcher_password(username: str, password: str) -> None:
 
 
 def check_credentials(username: str, password: str) -> bool:
-    """True for the environment's password (user DEFAULT_USERNAME) or a stored hash; constant-time comparisons."""
+    """True for the environment's password (user DEFAULT_USERNAME) or a stored hash; constant time."""
     env_password = current_app.config.get("RESEARCHER_PASSWORD")
     if env_password:
         same_user = hmac.compare_digest(username.encode(), DEFAULT_USERNAME.encode())

@@ -1,7 +1,8 @@
 """The database connection of the study app: engine per app, one session per request, and `flask init-db`.
 
-SQLite by default (WAL journal and a busy timeout set on every connection; transactions begun explicitly so that
-allocation can take the write lock up front with BEGIN IMMEDIATE), or any SQLAlchemy URL (PostgreSQL via psycopg).
+SQLite by default (WAL journal and a busy timeout set on every connection; transactions begun explicitly so
+that allocation can take the write lock up front with BEGIN IMMEDIATE), or any SQLAlchemy URL (PostgreSQL via
+psycopg).
 """
 
 from __future__ import annotations
@@ -44,7 +45,8 @@ def make_engine(url: str) -> Engine:
 
         @event.listens_for(engine, "connect")
         def _sqlite_connect(dbapi_connection, _record) -> None:
-            # pysqlite's own implicit BEGIN would defeat BEGIN IMMEDIATE; the "begin" hook below emits it instead
+            # pysqlite's own implicit BEGIN would defeat BEGIN IMMEDIATE; the "begin" hook below emits it
+            # instead
             dbapi_connection.isolation_level = None
             cur = dbapi_connection.cursor()
             cur.execute("PRAGMA journal_mode=WAL")
@@ -84,8 +86,8 @@ def write_transaction() -> Iterator[Session]:
     """A fresh session in one transaction, committed on success, rolled back on any error.
 
     On SQLite it begins IMMEDIATE: the write lock is taken (waiting up to the busy timeout) before anything is
-    read, so read-then-write decisions cannot race and a lock upgrade can never fail half-way. On PostgreSQL the
-    callers lock the rows they decide on with SELECT ... FOR UPDATE.
+    read, so read-then-write decisions cannot race and a lock upgrade can never fail half-way. On PostgreSQL
+    the callers lock the rows they decide on with SELECT ... FOR UPDATE.
     """
     db = study_db()
     session = db.sessionmaker()

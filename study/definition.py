@@ -1,7 +1,7 @@
 """The study as data: the definition file (questions, scale, design, checks, completion) read and validated.
 
-`load-stimuli` reads a definition (STUDY_DEFINITION, default study/definitions/paper.json) and stores it with the
-study in the database, so every server process runs the same definition as the data it collects.
+`load-stimuli` reads a definition (STUDY_DEFINITION, default study/definitions/paper.json) and stores it with
+the study in the database, so every server process runs the same definition as the data it collects.
 """
 
 from __future__ import annotations
@@ -273,7 +273,7 @@ def definition_from_dict(data: dict[str, Any], *, source: str = "<definition>") 
 
 
 def load_definition(path: str | Path = DEFAULT_DEFINITION) -> tuple[StudyDefinition, dict[str, Any]]:
-    """Read a definition file; returns the validated definition and its raw JSON object (stored with the study)."""
+    """Read a definition file; returns the validated definition and its raw JSON (stored with the study)."""
     path = Path(path)
     try:
         raw = json.loads(path.read_text(encoding="utf-8"))

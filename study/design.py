@@ -1,4 +1,4 @@
-"""Counterbalancing of conditions over the left, centre and right positions, and the per-participant trial order.
+"""Counterbalancing of the conditions over the left, centre and right positions; per-participant trial order.
 
 Pure functions (no database): allocation (study/allocation.py) picks a list, these say what the list shows.
 Conditions are indices 0, 1, 2 into the definition's conditions (O, P, M in the paper); an arrangement is the
@@ -40,7 +40,7 @@ def n_lists(design: str, n_trials: int) -> int:
 
 
 def _design_c_slots(n_trials: int, k: int) -> list[tuple[int, int, int]]:
-    """A slot sequence with each L1 arrangement m - k times and each L2 arrangement k times (m = n_trials / 3)."""
+    """A slot sequence: each L1 arrangement m - k times, each L2 arrangement k times (m = n_trials / 3)."""
     m = n_trials // 3
     slots = [a for a in L1 for _ in range(m - k)] + [a for a in L2 for _ in range(k)]
     return slots
@@ -49,9 +49,9 @@ def _design_c_slots(n_trials: int, k: int) -> list[tuple[int, int, int]]:
 def arrangements(design: str, list_id: int, n_trials: int) -> list[tuple[int, int, int]]:
     """The arrangement shown with each utterance u = 0..n_trials-1 (manifest order) in list `list_id`.
 
-    A: row (u + p) mod 3 of L1. B: L1 if p < 3 else L2, row (u + p) mod 3. C: lists 0..n-1 rotate the utterances
-    through a slot sequence with k = floor(m/2) L2 repeats, lists n..2n-1 through one with k = m - floor(m/2),
-    so that after 2n participants every utterance x arrangement cell holds m = n/3.
+    A: row (u + p) mod 3 of L1. B: L1 if p < 3 else L2, row (u + p) mod 3. C: lists 0..n-1 rotate the
+    utterances through a slot sequence with k = floor(m/2) L2 repeats, lists n..2n-1 through one with k = m -
+    floor(m/2), so that after 2n participants every utterance x arrangement cell holds m = n/3.
     """
     total = n_lists(design, n_trials)
     if not 0 <= list_id < total:

@@ -1,16 +1,18 @@
-"""Error handlers of the study app: a translated page for browsers, `{"error": ...}` for JSON routes, never a stack
-trace; the 500 handler rolls the request's database session back.
+"""Error handlers of the study app: a translated page for browsers, `{"error": ...}` for JSON routes, never a
+stack trace; the 500 handler rolls the request's database session back.
 """
 
 from __future__ import annotations
 
 from flask import Flask, g, jsonify, render_template, request
 from flask_wtf.csrf import CSRFError
+from sqlalchemy.exc import DBAPIError, IntegrityError
 from werkzeug.exceptions import HTTPException
 
 from study.i18n import t
 from study.participant import ParticipantError
 
+RETRY_AFTER_S = 5  # a brief outage (restart, failover, lock) is over by then; the trial page retries anyway
 HTTP_KEYS = {
     400: "bad_request",
     403: "no_session",
@@ -29,14 +31,14 @@ def _wants_json() -> bool:
     )
 
 
-def _respond(status: int, key: str, detail: str = ""):
+def _respond(status: int, key: str, detail: str = "", headers: dict[str, str] | None = None):
     message = t(key)
     if _wants_json():
         body = {"error": message}
         if detail:
             body["detail"] = detail
-        return jsonify(body), status
-    return render_template("error.html", status=status, message=message, key=key), status
+        return jsonify(body), status, headers or {}
+    return render_template("error.html", status=status, message=message, key=key), status, headers or {}
 
 
 def _rollback() -> None:
@@ -60,6 +62,17 @@ def register_error_handlers(app: Flask) -> None:
         if exc.code == 503:
             return _respond(503, "no_study", exc.description or "")
         return _respond(exc.code or 500, HTTP_KEYS.get(exc.code or 500, "bad_request"), exc.description or "")
+
+    @app.errorhandler(DBAPIError)
+    def storage_error(exc: DBAPIError):
+        # unreachable, locked, read-only or full: nothing was committed (every write is one transaction), so
+        # the participant is told to wait and the page's retry of the same request can still save it
+        _rollback()
+        if isinstance(exc, IntegrityError):
+            app.logger.exception("constraint violation on %s %s", request.method, request.path)
+            return _respond(500, "server_error")
+        app.logger.error("database unavailable on %s %s: %s", request.method, request.path, exc.orig)
+        return _respond(503, "storage_unavailable", headers={"Retry-After": str(RETRY_AFTER_S)})
 
     @app.errorhandler(Exception)
     def server_error(exc: Exception):

@@ -1,5 +1,5 @@
-"""The ratings export (docs/export.md): the database view `ratings_export`, its CSV writer and data dictionary,
-and `flask export OUT.csv`. analysis/report.py reads the CSV, or the view itself with --db URL.
+"""The ratings export (docs/export.md): the database view `ratings_export`, its CSV writer and data
+dictionary, and `flask export OUT.csv`. analysis/report.py reads the CSV, or the view itself with --db URL.
 """
 
 from __future__ import annotations
@@ -29,8 +29,9 @@ EXPORT_COLUMNS = (
     "submitted_at",
     "excluded",
 )
-# Portable SQL (SQLite and PostgreSQL): the active study's answers, one row per rating. A participant who has not
-# completed the study is excluded by rule 2 of docs/study.md; rule 1 (attention checks) is stored on the row.
+# Portable SQL (SQLite and PostgreSQL): the active study's answers, one row per rating. A participant who has
+# not completed the study is excluded by rule 2 of docs/study.md; rule 1 (attention checks) is stored on the
+# row.
 RATINGS_EXPORT_VIEW = """
 CREATE VIEW ratings_export AS
 SELECT p.public_id AS participant_id,
@@ -60,14 +61,14 @@ ORDER_BY = (
 DATA_DICTIONARY = """\
 # Data dictionary of {csv_name}
 
-Written by `flask --app study export` on {written_utc} from study `{study_id}`; {n_rows} rows, {n_participants}
-participants ({n_included} not excluded). One row per answer, UTF-8, comma separated, header row first.
-The contract is docs/export.md; the exclusion rules are in docs/study.md.
+Written by `flask --app study export` on {written_utc} from study `{study_id}`;
+{n_rows} rows, {n_participants} participants ({n_included} not excluded). One row per answer, UTF-8, comma
+separated, header row first. The contract is docs/export.md; the exclusion rules are in docs/study.md.
 
 | column | type | meaning |
 |---|---|---|
 | participant_id | string | the study's own opaque participant id (never the recruitment id) |
-| list_id | integer | counterbalancing list the participant was allocated to (0-based; design {design}, {n_lists} lists) |
+| list_id | integer | the participant's counterbalancing list (0-based; design {design}, {n_lists} lists) |
 | trial_index | integer | 0-based position of the trial in that participant's realised order |
 | utterance_id | string | the utterance of the trial (manifest utterances[].utterance) |
 | position | left, centre, right | where the rated animation was shown |
@@ -76,7 +77,7 @@ The contract is docs/export.md; the exclusion rules are in docs/study.md.
 | rating | integer 1..7 | the answer: {scale} |
 | response_time_ms | integer | from the end of the first complete playback to the trial's submission |
 | submitted_at | ISO 8601 UTC | when the server stored the trial's answers |
-| excluded | true, false | true when the participant failed more than {max_failed} attention check(s) or did not complete |
+| excluded | true, false | failed more than {max_failed} attention check(s), or did not complete |
 
 ## Questions
 {questions}

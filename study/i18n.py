@@ -1,6 +1,6 @@
-"""The participant-facing texts of the study app in Japanese and English, and the choice of language per request.
+"""The participant-facing texts of the study app in Japanese and English, and each request's language.
 
-Study-specific texts (questions, scale labels, buttons, title) come from the definition; these are the pages' own.
+Study-specific texts (questions, scale labels, buttons, title) come from the definition; these are the pages'.
 """
 
 from __future__ import annotations
@@ -10,27 +10,30 @@ from flask import g, request
 MESSAGES: dict[str, dict[str, str]] = {
     "en": {
         "welcome_heading": "Welcome",
-        "welcome_body": "In this study you watch short animations of a speaking figure and rate their gestures. "
-        "Each page shows three animations side by side with one voice recording; after listening to the end, "
-        "you answer three questions about each animation on a scale from 1 to 7. "
-        "There are {n_trials} pages; the study takes about {minutes} minutes.",
-        "welcome_needs": "You need headphones or speakers and a window of at least {width} x {height} pixels.",
+        "welcome_body": "In this study you watch short animations of a speaking figure and rate their "
+        "gestures. Each page shows three animations side by side with one voice recording; after listening "
+        "to the end, you answer three questions about each animation on a scale from 1 to 7. There are "
+        "{n_trials} pages; the study takes about {minutes} minutes.",
+        "welcome_needs": "You need headphones or speakers and a window of at least {width} x {height} "
+        "pixels.",
         "consent_heading": "Consent",
-        "consent_body": "Taking part is voluntary and you may stop at any time by closing the page. We store your "
-        "answers, how long you took, and playback events (play, pause, tab switches) under a random identifier. "
-        "We do not store your name. The anonymous data may be published for research.",
+        "consent_body": "Taking part is voluntary and you may stop at any time by closing the page. We store "
+        "your answers, how long you took, and playback events (play, pause, tab switches) under a random "
+        "identifier. We do not store your name. The anonymous data may be published for research.",
         "consent_checkbox": "I have read the above and agree to take part.",
         "consent_submit": "Start the study",
         "consent_required": "Please tick the box to agree before starting.",
-        "screen_too_small": "Your window is {width} x {height} pixels; this study needs at least {min_width} x "
-        "{min_height}. Please enlarge the window or use a larger screen, then try again.",
-        "screen_unknown": "Your browser did not report its window size. Please enable JavaScript and try again.",
+        "screen_too_small": "Your window is {width} x {height} pixels; this study needs at least {min_width} "
+        "x {min_height}. Please enlarge the window or use a larger screen, then try again.",
+        "screen_unknown": "Your browser did not report its window size. Please enable JavaScript and try "
+        "again.",
         "noscript": "This study needs JavaScript. Please enable it and reload the page.",
         "instructions_heading": "Instructions",
-        "instructions_body": "On each page, press the play button. The voice and the three animations start together. "
-        "Listen to the end: the questions unlock when the recording has finished. You may play it again, but you "
-        "cannot skip ahead. Then answer the three questions under each animation and continue. Your answers are "
-        "saved as soon as you continue; if the page closes, open the link again to resume where you were.",
+        "instructions_body": "On each page, press the play button. The voice and the three animations start "
+        "together. Listen to the end: the questions unlock when the recording has finished. You may play it "
+        "again, but you cannot skip ahead. Then answer the three questions under each animation and "
+        "continue. Your answers are saved as soon as you continue; if the page closes, open the link again "
+        "to resume where you were.",
         "sound_heading": "Sound check",
         "sound_body": "Press the button to hear a few beeps, then enter how many you heard.",
         "sound_play": "Play the beeps",
@@ -53,14 +56,18 @@ MESSAGES: dict[str, dict[str, str]] = {
         "Thank you for your time.",
         "no_session": "Your session was not found. Please open the study link again.",
         "no_study": "No study is running at the moment.",
-        "out_of_order": "This page is not the next one of your session. Please continue from the current page.",
+        "out_of_order": "This page is not the next one of your session. Please continue from the current "
+        "page.",
         "conflict": "Answers for this page were already saved and differ from these.",
         "bad_request": "The request could not be understood.",
         "csrf": "Your session has expired or the page is out of date. Please reload the page.",
         "not_found": "This page does not exist.",
         "method_not_allowed": "This action is not possible here.",
         "too_large": "The request is too large.",
-        "server_error": "Something went wrong on our side. Your saved answers are safe; please reload the page.",
+        "server_error": "Something went wrong on our side. Your saved answers are safe; please reload the "
+        "page.",
+        "storage_unavailable": "Your answers cannot be saved at this moment. They stay on the page and are "
+        "sent again automatically; if this page does not recover, reload it in a minute.",
         "error_heading": "Sorry",
         "continue_link": "Continue the study",
         "playing": "Playing…",
@@ -73,27 +80,33 @@ MESSAGES: dict[str, dict[str, str]] = {
     },
     "ja": {
         "welcome_heading": "ようこそ",
-        "welcome_body": "この調査では、話している人物の短いアニメーションを見て、そのジェスチャを評価していただきます。"
+        "welcome_body": "この調査では、話している人物の短いアニメーションを見て、"
+        "そのジェスチャを評価していただきます。"
         "各ページでは三つのアニメーションが一つの音声と一緒に横に並んで表示されます。最後まで聞いた後、"
         "それぞれのアニメーションについて三つの質問に1から7の尺度で答えてください。"
         "全部で{n_trials}ページあり、所要時間は約{minutes}分です。",
-        "welcome_needs": "ヘッドホンまたはスピーカーと、{width} x {height} ピクセル以上のウィンドウが必要です。",
+        "welcome_needs": "ヘッドホンまたはスピーカーと、{width} x {height} "
+        "ピクセル以上のウィンドウが必要です。",
         "consent_heading": "参加への同意",
-        "consent_body": "参加は任意であり、ページを閉じればいつでも中止できます。回答、回答に要した時間、再生に関する"
-        "操作（再生、一時停止、タブの切り替え）を無作為な識別子のもとで記録します。氏名は記録しません。"
-        "匿名化されたデータは研究のために公開されることがあります。",
+        "consent_body": "参加は任意であり、ページを閉じればいつでも中止できます。回答、回答に要した時間、"
+        "再生に関する操作（再生、一時停止、タブの切り替え）を無作為な識別子のもとで記録します。"
+        "氏名は記録しません。匿名化されたデータは研究のために公開されることがあります。",
         "consent_checkbox": "上記を読み、参加に同意します。",
         "consent_submit": "調査を始める",
         "consent_required": "始める前に、同意のチェックボックスにチェックを入れてください。",
-        "screen_too_small": "お使いのウィンドウは {width} x {height} ピクセルです。この調査には {min_width} x "
-        "{min_height} ピクセル以上が必要です。ウィンドウを大きくするか、より大きな画面でもう一度お試しください。",
-        "screen_unknown": "ブラウザからウィンドウの大きさが取得できませんでした。JavaScript を有効にしてもう一度お試しください。",
+        "screen_too_small": "お使いのウィンドウは {width} x {height} ピクセルです。この調査には {min_width} "
+        "x {min_height} ピクセル以上が必要です。ウィンドウを大きくするか、"
+        "より大きな画面でもう一度お試しください。",
+        "screen_unknown": "ブラウザからウィンドウの大きさが取得できませんでした。JavaScript "
+        "を有効にしてもう一度お試しください。",
         "noscript": "この調査には JavaScript が必要です。有効にしてからページを再読み込みしてください。",
         "instructions_heading": "説明",
-        "instructions_body": "各ページで再生ボタンを押してください。音声と三つのアニメーションが同時に始まります。"
-        "最後まで聞くと質問に回答できるようになります。もう一度再生することはできますが、先へ飛ばすことはできません。"
-        "各アニメーションの下にある三つの質問に答えてから次へ進んでください。回答は次へ進んだ時点で保存されます。"
-        "ページが閉じてしまった場合は、もう一度リンクを開くと続きから再開できます。",
+        "instructions_body": "各ページで再生ボタンを押してください。"
+        "音声と三つのアニメーションが同時に始まります。最後まで聞くと質問に回答できるようになります。"
+        "もう一度再生することはできますが、先へ飛ばすことはできません。"
+        "各アニメーションの下にある三つの質問に答えてから次へ進んでください。"
+        "回答は次へ進んだ時点で保存されます。ページが閉じてしまった場合は、"
+        "もう一度リンクを開くと続きから再開できます。",
         "sound_heading": "音声の確認",
         "sound_body": "ボタンを押すと何回かビープ音が鳴ります。聞こえた回数を入力してください。",
         "sound_play": "ビープ音を再生",
@@ -112,7 +125,8 @@ MESSAGES: dict[str, dict[str, str]] = {
         "end_redirect": "募集サイトに戻る",
         "end_redirecting": "募集サイトに戻ります。",
         "already_done": "この参加者IDはすでにこの調査に参加しています。",
-        "expired": "このセッションに確保された時間が過ぎたため、これ以上回答を追加できません。ご協力ありがとうございました。",
+        "expired": "このセッションに確保された時間が過ぎたため、これ以上回答を追加できません。"
+        "ご協力ありがとうございました。",
         "no_session": "セッションが見つかりません。調査のリンクをもう一度開いてください。",
         "no_study": "現在実施中の調査はありません。",
         "out_of_order": "このページはセッションの次のページではありません。現在のページから続けてください。",
@@ -122,7 +136,10 @@ MESSAGES: dict[str, dict[str, str]] = {
         "not_found": "このページは存在しません。",
         "method_not_allowed": "この操作はここではできません。",
         "too_large": "リクエストが大きすぎます。",
-        "server_error": "サーバー側で問題が発生しました。保存済みの回答は失われていません。ページを再読み込みしてください。",
+        "server_error": "サーバー側で問題が発生しました。保存済みの回答は失われていません。"
+        "ページを再読み込みしてください。",
+        "storage_unavailable": "現在、回答を保存できません。回答はページに残っており、"
+        "自動的に再送信されます。回復しない場合は、1分ほど待ってからページを再読み込みしてください。",
         "error_heading": "申し訳ありません",
         "continue_link": "調査を続ける",
         "playing": "再生中…",
@@ -154,6 +171,10 @@ def choose_language(languages: tuple[str, ...], setting: str, default: str) -> s
 
 
 def t(key: str, **values: object) -> str:
-    """The text `key` in the request's language (g.lang, English before one is chosen)."""
-    text = MESSAGES[getattr(g, "lang", "en")][key]
+    """The text `key` in the request's language: g.lang once chosen, else the browser's, else English."""
+    lang = getattr(g, "lang", None)
+    if lang is None:
+        # e.g. an error before the study or the participant could be read from the database
+        lang = (request.accept_languages.best_match(tuple(MESSAGES)) if request else None) or "en"
+    text = MESSAGES[lang][key]
     return text.format(**values) if values else text

@@ -1,7 +1,7 @@
 """Reading the generator's stimulus manifest (docs/manifest.md) into the study database: `flask load-stimuli`.
 
-Every field is checked and every file's sha256 re-verified before anything is written; loading the same manifest
-again changes nothing, and a different study is refused unless `--replace` makes it the active one.
+Every field is checked and every file's sha256 re-verified before anything is written; loading the same
+manifest again changes nothing, and a different study is refused unless `--replace` makes it the active one.
 """
 
 from __future__ import annotations
@@ -159,7 +159,8 @@ def validate_manifest(manifest_path: Path, conditions: tuple[str, ...], n_trials
             _fail(
                 src,
                 f"{where}.duration_s",
-                f"motion lasts {duration_s:.4f} s, its audio {audio_duration[utt]:.4f} s: more than one frame apart",
+                f"motion lasts {duration_s:.4f} s, its audio {audio_duration[utt]:.4f} s: "
+                "more than one frame apart",
             )
         donor = s.get("donor")
         if cond == "mismatched":
@@ -194,20 +195,23 @@ def load_stimuli(
         if existing is not None:
             if existing.manifest_sha256 != manifest_sha:
                 raise ManifestError(
-                    f"{manifest_path}: study_id: {data['study_id']!r} is already loaded from a different manifest "
-                    f"(sha256 {existing.manifest_sha256[:12]}..., this one {manifest_sha[:12]}...); a study's stimuli "
+                    f"{manifest_path}: study_id: {data['study_id']!r} is already loaded from a different "
+                    f"manifest (sha256 {existing.manifest_sha256[:12]}..., this one {manifest_sha[:12]}...); "
+                    "a study's stimuli "
                     "never change under collected answers: give the new set its own study_id"
                 )
             if existing.definition_sha256 != definition_sha:
                 raise ManifestError(
                     f"{manifest_path}: study {data['study_id']!r} was loaded with another definition than "
-                    f"{definition_path}; answers collected under one definition are not continued under another"
+                    f"{definition_path}; answers collected under one definition are not continued under "
+                    "another"
                 )
             if existing.is_active:
                 return f"study {data['study_id']!r} is already loaded and active: nothing changed"
             if not replace:
                 raise ManifestError(
-                    f"{manifest_path}: study {data['study_id']!r} is loaded but {active.study_id!r} is active; "
+                    f"{manifest_path}: study {data['study_id']!r} is loaded but {active.study_id!r} is "
+                    "active; "
                     "pass --replace to make it active again"
                 )
             session.execute(update(Study).values(is_active=False))
@@ -260,13 +264,21 @@ def load_stimuli(
                 )
             )
     n = len(data["utterances"])
-    return f"loaded study {data['study_id']!r}: {n} utterances x {len(definition.conditions)} conditions, all sha256 verified"
+    n_conditions = len(definition.conditions)
+    return (
+        f"loaded study {data['study_id']!r}: {n} utterances x {n_conditions} conditions, all sha256 verified"
+    )
 
 
 @click.command("load-stimuli")
 @click.argument("manifest", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--definition", "definition_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="study definition JSON (default STUDY_DEFINITION or study/definitions/paper.json)")  # fmt: skip
+@click.option(
+    "--definition",
+    "definition_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="study definition JSON (default STUDY_DEFINITION or study/definitions/paper.json)",
+)
 @click.option("--replace", is_flag=True, help="make this study the active one although another is loaded")
 @with_appcontext
 def load_stimuli_command(manifest: Path, definition_path: Path | None, replace: bool) -> None:

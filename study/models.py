@@ -1,4 +1,4 @@
-"""The study database: SQLAlchemy 2.0 typed models, with the rules that keep answers sound written as constraints.
+"""The study database: SQLAlchemy 2.0 typed models, the rules that keep answers sound written as constraints.
 
 Loaded stimuli (studies, utterances, stimuli), participants with their list and realised trials, the answers,
 attention-check answers, playback events, and the researcher's credential. Read by study/export.py's view.
@@ -94,7 +94,7 @@ class Stimulus(Base):
 
 
 class Participant(Base):
-    """A participation: its list reservation, its seed and state. `public_id` is the exported participant_id."""
+    """A participation: list reservation, seed and state. `public_id` is the exported participant_id."""
 
     __tablename__ = "participants"
     __table_args__ = (
@@ -192,7 +192,7 @@ class Rating(Base):
 
 
 class AttentionResponse(Base):
-    """An answer to an instructed-answer check; kept apart so the ratings export stays 135 rows a participant."""
+    """An instructed-answer check's answer; kept apart so the export stays 135 rows a participant."""
 
     __tablename__ = "attention_responses"
     __table_args__ = (
@@ -215,7 +215,8 @@ class Event(Base):
     __tablename__ = "events"
     __table_args__ = (
         CheckConstraint(
-            "type IN ('play', 'pause', 'ended', 'replay', 'visibility_hidden', 'visibility_visible', 'load_error')",
+            "type IN ('play', 'pause', 'ended', 'replay', 'visibility_hidden', 'visibility_visible', "
+            "'load_error')",
             name="event_type",
         ),
     )

@@ -1,8 +1,9 @@
-"""The participant's side of the study: entry and consent, instructions with a sound check, the trials, attention
-checks and the end page, plus the opaque media URLs. Every step is derived from the database, never from the page.
+"""The participant's side of the study: entry and consent, instructions with a sound check, the trials,
+attention checks and the end page, plus the opaque media URLs. Every step is derived from the database, never
+from the page.
 
-The session cookie holds only the participant's public id; a reload, a second tab or a lost connection resumes at
-the first unanswered step.
+The session cookie holds only the participant's public id; a reload, a second tab or a lost connection resumes
+at the first unanswered step.
 """
 
 from __future__ import annotations
@@ -362,7 +363,7 @@ def _trial_urls(trial: Trial) -> tuple[str, list[str]]:
 def trial_config(
     study: ActiveStudy, participant: Participant, trial: Trial, next_trial: Trial | None
 ) -> dict:
-    """The JSON of <script id="trial-config"> (docs/study.md): URLs are opaque tokens, no condition appears."""
+    """The JSON of <script id="trial-config"> (docs/study.md): opaque token URLs, no condition named."""
     audio_url, motion_urls = _trial_urls(trial)
     prefetch = None
     if next_trial is not None:
@@ -430,7 +431,7 @@ def trial(trial_index: int):
 
 
 def validate_answers(body: object, question_ids: tuple[str, ...]) -> tuple[dict[str, dict[str, int]], int]:
-    """Check a submission body exactly; returns (answers, response_time_ms) or raises ParticipantError(400)."""
+    """Check a submission body exactly; returns (answers, response_time_ms), else ParticipantError(400)."""
 
     def bad(detail: str) -> ParticipantError:
         return ParticipantError(400, "bad_request", detail)
@@ -458,7 +459,8 @@ def validate_answers(body: object, question_ids: tuple[str, ...]) -> tuple[dict[
         )
         if missing or unexpected:
             raise bad(
-                f"answers.{position}: expected exactly {list(question_ids)}, missing {missing}, unexpected {unexpected}"
+                f"answers.{position}: expected exactly {list(question_ids)}, "
+                f"missing {missing}, unexpected {unexpected}"
             )
         clean[position] = {}
         for q in question_ids:
@@ -488,7 +490,7 @@ def _stored_answers(session: Session, trial: Trial) -> dict[str, dict[str, int]]
 
 @bp.post("/p/trial/<int:trial_index>")
 def trial_submit(trial_index: int):
-    """Store a trial's answers in one transaction; an identical resubmission changes nothing (already_saved)."""
+    """Store a trial's answers in one transaction; an identical resubmission changes nothing."""
     study = _study()
     d = study.definition
     answers, response_time_ms = validate_answers(request.get_json(silent=True), d.question_ids)

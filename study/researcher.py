@@ -1,5 +1,5 @@
-"""The researcher's side, behind HTTP Basic authentication: progress per list, completions, exclusions, a preview of
-any trial (any utterance in any arrangement, conditions labelled) and the ratings export download.
+"""The researcher's side, behind HTTP Basic authentication: progress per list, completions, exclusions, a
+preview of any trial (any utterance in any arrangement, conditions labelled) and the ratings export download.
 """
 
 from __future__ import annotations

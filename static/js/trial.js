@@ -179,6 +179,18 @@ const STAGE_STYLE = {
   gutterCssPx: 6,
 };
 
+// Reused every frame for every bone, so drawing allocates nothing.
+const SCRATCH = {
+  a: new THREE.Vector3(),
+  b: new THREE.Vector3(),
+  up: new THREE.Vector3(0, 1, 0),
+  dir: new THREE.Vector3(),
+  q: new THREE.Quaternion(),
+  s: new THREE.Vector3(),
+  m: new THREE.Matrix4(),
+  size: new THREE.Vector2(),
+};
+
 /** One character: its bones, mixer and the instanced meshes that draw it as capsule-like bones. */
 export class Character {
   constructor(motion) {
@@ -216,7 +228,7 @@ export class Character {
     const nSamples = Math.min(this.motion.nFrames, 90);
     for (let s = 0; s < nSamples; s += 1) {
       this.setTime(nSamples === 1 ? 0 : (s / (nSamples - 1)) * this.motion.durationS);
-      for (const bone of this.motion.bones) box.expandByPoint(bone.getWorldPosition(point));
+      for (const bone of this.motion.bones) box.expandByPoint(point.setFromMatrixPosition(bone.matrixWorld));
     }
     this.setTime(0);
     return box;
@@ -236,9 +248,9 @@ export class Character {
       const tip = head.children.find((child) => child.isBone) ?? null;
       // Big enough to cover the head bone itself, so its end joint does not poke out.
       const tipLength = tip === null ? 0 : tip.position.length();
-      const radius = Math.max(heightUnits * STAGE_STYLE.headRadiusPerHeight, tipLength * 0.6);
+      const headRadius = Math.max(heightUnits * STAGE_STYLE.headRadiusPerHeight, tipLength * 0.6);
       this.head = { bone: head, tip };
-      this.headMesh = new THREE.Mesh(new THREE.SphereGeometry(radius, 24, 16), material);
+      this.headMesh = new THREE.Mesh(new THREE.SphereGeometry(headRadius, 24, 16), material);
       this.scene.add(this.headMesh);
     }
     this.radius = radius;
@@ -268,18 +280,12 @@ export class Character {
     this.camera.updateProjectionMatrix();
   }
 
-  /** Copy the current pose into the instance matrices. */
+  /** Copy the current pose (world matrices already updated by setTime) into the instance matrices. */
   updateMeshes() {
-    const a = new THREE.Vector3();
-    const b = new THREE.Vector3();
-    const up = new THREE.Vector3(0, 1, 0);
-    const dir = new THREE.Vector3();
-    const q = new THREE.Quaternion();
-    const s = new THREE.Vector3();
-    const m = new THREE.Matrix4();
+    const { a, b, up, dir, q, s, m } = SCRATCH;
     this.segments.forEach(([parent, child], k) => {
-      parent.getWorldPosition(a);
-      child.getWorldPosition(b);
+      a.setFromMatrixPosition(parent.matrixWorld);
+      b.setFromMatrixPosition(child.matrixWorld);
       dir.subVectors(b, a);
       const length = dir.length();
       if (length > 0) q.setFromUnitVectors(up, dir.divideScalar(length));
@@ -290,15 +296,15 @@ export class Character {
     q.identity();
     s.setScalar(this.radius * 1.45);
     this.motion.bones.forEach((bone, k) => {
-      m.compose(bone.getWorldPosition(a), q, s);
+      m.compose(a.setFromMatrixPosition(bone.matrixWorld), q, s);
       this.joints.setMatrixAt(k, m);
     });
     this.sticks.instanceMatrix.needsUpdate = true;
     this.joints.instanceMatrix.needsUpdate = true;
     if (this.headMesh !== undefined) {
       // Centred between the head joint and its end (or on the joint when the file gives no head end).
-      this.head.bone.getWorldPosition(a);
-      if (this.head.tip !== null) a.add(this.head.tip.getWorldPosition(b)).multiplyScalar(0.5);
+      a.setFromMatrixPosition(this.head.bone.matrixWorld);
+      if (this.head.tip !== null) a.add(b.setFromMatrixPosition(this.head.tip.matrixWorld)).multiplyScalar(0.5);
       this.headMesh.position.copy(a);
     }
   }
@@ -339,7 +345,7 @@ export class Stage {
 
   render() {
     const gutter = STAGE_STYLE.gutterCssPx;
-    const full = this.renderer.getSize(new THREE.Vector2());
+    const full = this.renderer.getSize(SCRATCH.size);
     this.renderer.setScissor(0, 0, full.x, full.y);
     this.renderer.setClearColor(STAGE_STYLE.gutter);
     this.renderer.clear();
@@ -370,15 +376,17 @@ export class AudioBlockedError extends Error {
 
 const RESUME_TIMEOUT_MS = 2000;
 const STALE_STAMP_S = 0.1;
+const TAIL_MAX_MS = 500; // past the end, the heard time is taken as the duration after this long at the latest
 
 export class AudioClock {
   constructor() {
     this.ctx = new AudioContext({ latencyHint: 'interactive' });
     this.buffer = null;
     this.source = null;
-    this.startedAt = 0; // context time at which sample 0 of the current playback is heard
+    this.startedAt = 0; // context time of sample 0 of the current playback (heard when outputTime() reaches it)
     this.lastTimeS = 0;
     this.state = 'idle'; // idle | playing | paused | ended
+    this.endedAtMs = 0;
     this.onended = () => {};
   }
 
@@ -427,8 +435,9 @@ export class AudioClock {
     source.start(this.startedAt);
     source.onended = () => {
       if (this.source !== source) return;
+      // The buffer has been rendered; its last samples reach the speakers one output latency later.
       this.state = 'ended';
-      this.lastTimeS = this.durationS;
+      this.endedAtMs = performance.now();
       this.onended();
     };
     this.source = source;
@@ -448,24 +457,35 @@ export class AudioClock {
     this.state = 'playing';
   }
 
-  /** Context time of the sample leaving the speakers now (output latency included where the browser reports it). */
+  /**
+   * Context time of the sample leaving the speakers now. currentTime is the next sample to be rendered; it leads
+   * what is heard by the base and output latencies. The output timestamp (the last audio callback's context and
+   * performance.now() times) refines that between callbacks, but extrapolating it across a stalled audio thread
+   * would run ahead of the sound, so it never goes past the latency-corrected currentTime.
+   */
   outputTime() {
+    const rendered = this.ctx.currentTime - (this.ctx.baseLatency || 0) - (this.ctx.outputLatency || 0);
     const stamp = this.ctx.getOutputTimestamp ? this.ctx.getOutputTimestamp() : null;
     if (stamp && stamp.performanceTime > 0 && stamp.contextTime > 0) {
-      // The stamp is from the last audio callback; one older than a few callbacks (just after a resume) is stale.
       const sinceS = (performance.now() - stamp.performanceTime) / 1000;
-      if (sinceS >= 0 && sinceS < STALE_STAMP_S) return stamp.contextTime + sinceS;
+      if (sinceS >= 0 && sinceS < STALE_STAMP_S) return Math.min(stamp.contextTime + sinceS, rendered);
     }
-    return this.ctx.currentTime - (this.ctx.outputLatency || this.ctx.baseLatency || 0);
+    return rendered;
   }
 
   /** Seconds into the speech the listener hears now: 0 before the first play, the duration after the end. */
   now() {
-    if (this.state === 'playing') {
+    if (this.moving) {
       const t = Math.min(Math.max(this.outputTime() - this.startedAt, 0), this.durationS);
       this.lastTimeS = Math.max(this.lastTimeS, t); // monotonic within one playback despite jitter in the stamps
+      if (this.state === 'ended' && performance.now() - this.endedAtMs > TAIL_MAX_MS) this.lastTimeS = this.durationS;
     }
     return this.lastTimeS;
+  }
+
+  /** Whether the heard time is advancing: while playing, and after the end until the last sample is heard. */
+  get moving() {
+    return this.state === 'playing' || (this.state === 'ended' && this.lastTimeS < this.durationS);
   }
 }
 
@@ -534,18 +554,18 @@ class EventLog {
 class RatingForm {
   constructor(root) {
     this.fieldsets = [...root.querySelectorAll('fieldset.rating')];
-    this.unlocked = false;
     for (const fieldset of this.fieldsets) {
       fieldset.addEventListener('change', () => fieldset.classList.remove('unanswered'));
     }
   }
 
   setDisabled(disabled) {
-    for (const input of document.querySelectorAll('fieldset.rating input[type="radio"]')) input.disabled = disabled;
+    for (const fieldset of this.fieldsets) {
+      for (const input of fieldset.querySelectorAll('input[type="radio"]')) input.disabled = disabled;
+    }
   }
 
   unlock() {
-    this.unlocked = true;
     this.setDisabled(false);
   }
 
@@ -625,8 +645,17 @@ function runTrial(config) {
   let playedOnce = false;
   let firstEndMs = null;
   let saving = false;
-  // clockReadMs: performance.now() when audioTime was read, so a test can compare the clock with real time.
-  const state = { loaded: false, audioTime: 0, mixerTimes: [0, 0, 0], ended: false, frames: 0, clockReadMs: 0 };
+  // For the browser test, no condition information: clockReadMs is the performance.now() at which audioTime
+  // was read, so that the test can set it against the audio context's own clock.
+  const state = {
+    loaded: false,
+    audioTime: 0,
+    durationS: 0,
+    mixerTimes: [0, 0, 0],
+    ended: false,
+    frames: 0,
+    clockReadMs: 0,
+  };
   Object.defineProperty(window, 'trialState', {
     get: () => Object.freeze({ ...state, mixerTimes: [...state.mixerTimes] }),
     configurable: false,
@@ -642,7 +671,7 @@ function runTrial(config) {
   form.setDisabled(true);
 
   const tick = () => {
-    if (stage !== null && (clock.state === 'playing' || dirty)) {
+    if (stage !== null && (clock.moving || dirty)) {
       const clockReadMs = performance.now();
       const t = clock.now();
       stage.setTime(t);
@@ -695,7 +724,9 @@ function runTrial(config) {
     if (hidden && clock.state === 'playing') {
       await clock.pause();
       events.log('pause', clock.now());
+      dirty = true; // draw the pose of the very moment the sound stopped
       setPlayBusy(false, playLabel);
+      if (!saving) say('');
     }
     if (hidden) events.beacon();
   });
@@ -706,6 +737,13 @@ function runTrial(config) {
     stage.resize();
     dirty = true;
   }).observe(canvas);
+
+  document.addEventListener('change', (event) => {
+    // The request to answer everything has done its job once nothing is left unanswered.
+    if (event.target.closest('fieldset.rating') && status.textContent === text.answer_all && !form.firstUnanswered()) {
+      say('');
+    }
+  });
 
   submitButton.addEventListener('click', async () => {
     if (saving || !playedOnce) return;
@@ -739,10 +777,14 @@ function runTrial(config) {
         response = null; // network error: retried below
       }
       if (response !== null && response.ok) {
-        const reply = await response.json();
-        events.beacon();
-        window.location.assign(reply.next_url);
-        return;
+        // A reply cut short is retried like a lost one: the server answers a repeat with already_saved.
+        const reply = await response.json().catch(() => null);
+        if (reply !== null && typeof reply.next_url === 'string') {
+          events.beacon();
+          window.location.assign(reply.next_url);
+          return;
+        }
+        response = null;
       }
       if (response !== null && response.status < 500) {
         say(await errorMessage(response));
@@ -770,6 +812,7 @@ function runTrial(config) {
     ]);
     stage = new Stage(canvas, motions);
     state.loaded = true;
+    state.durationS = clock.durationS;
     dirty = true;
     playButton.disabled = false;
     setPlayBusy(false);

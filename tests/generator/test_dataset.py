@@ -164,7 +164,7 @@ def test_cache_returns_the_same_arrays_and_follows_the_content(dataset: Path) ->
         np.testing.assert_array_equal(a.features, b.features)
         np.testing.assert_array_equal(a.motion.values, b.motion.values)
         assert a.motion.skeleton.difference(b.motion.skeleton, offsets_atol=0.0) is None
-        assert a.motion.frame_time_s == b.motion.frame_time_s
+        assert a.motion.frame_time_s == b.motion.frame_time_s and a.motion.notes == b.motion.notes
     # new content under the same name is a new cache entry, not the stale one
     _write_pair(dataset / "speech", dataset / "motion", "utt_0", 2.5, seed=42)
     changed = load_examples(dataset, cfg, ["utt_0"], progress=False)[0]

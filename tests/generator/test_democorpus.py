@@ -14,7 +14,14 @@ from scipy.ndimage import gaussian_filter1d
 from generator.__main__ import main
 from generator.bvh import read_bvh
 from generator.dataset import SplitConfig, find_recordings, load_split
-from generator.democorpus import DemoConfig, DemoCorpusError, demo_skeleton, synthesize, write_demo_corpus
+from generator.democorpus import (
+    MOTION_RULE,
+    DemoConfig,
+    DemoCorpusError,
+    demo_skeleton,
+    synthesize,
+    write_demo_corpus,
+)
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +44,7 @@ def test_layout_counts_and_durations(corpus: Path) -> None:
     assert len(recordings) == 64
     assert [r.name for r in recordings] == [f"utt_{i:04d}" for i in range(64)]
     record = json.loads((corpus / "demo_corpus.json").read_text())
-    assert record["config"] == DemoConfig().to_dict()
+    assert record["config"] == DemoConfig().to_dict() and record["motion_rule"] == MOTION_RULE
     for rec in recordings:
         info = sf.info(str(rec.wav_path))
         assert (info.samplerate, info.channels, info.subtype) == (16000, 1, "PCM_16")

@@ -25,8 +25,8 @@ def test_euler_mse_of_a_constant_offset_is_its_square():
 
 
 def test_euler_mse_ignores_wraps_and_whole_turns():
-    # the reference crosses +180 and is written wrapped, as a BVH file would; the prediction is 1 degree ahead,
-    # written unwrapped and one full turn higher: only the 1-degree error is real
+    # the reference crosses +180 and is written wrapped, as a BVH file would; the prediction is 1 degree
+    # ahead, written unwrapped and one full turn higher: only the 1-degree error is real
     true_unwrapped = np.array([170.0, 179.0, 188.0, 197.0])
     true = (true_unwrapped + 180.0) % 360.0 - 180.0  # 170, 179, -172, -163
     pred = true_unwrapped + 1.0 + 360.0

@@ -7,7 +7,15 @@ import pytest
 import torch
 
 from generator import audio
-from generator.model import GestureNet, MaskedBatchNorm, ModelConfig, ModelError, frame_mask, stack_context
+from generator.model import (
+    GestureNet,
+    MaskedBatchNorm,
+    ModelConfig,
+    ModelError,
+    frame_mask,
+    reverse_within_length,
+    stack_context,
+)
 
 
 def _net(seed: int = 0, **cfg) -> GestureNet:
@@ -38,24 +46,39 @@ def test_output_shape_and_zero_padding(recurrent: str, bidirectional: bool) -> N
 def test_paper_sizes() -> None:
     net = GestureNet(ModelConfig(), n_mfcc=26, context=25, n_out=51 * 3)
     assert [layer.in_features for layer in net.dense] == [51 * 26, 256, 256]
-    assert net.recurrent.hidden_size == 256 and net.recurrent.bidirectional
-    assert isinstance(net.recurrent, torch.nn.LSTM)
+    assert net.recurrent.hidden_size == 256 and net.recurrent_backward.hidden_size == 256
+    assert isinstance(net.recurrent, torch.nn.LSTM) and isinstance(net.recurrent_backward, torch.nn.LSTM)
+    rnn = GestureNet(ModelConfig(recurrent="rnn", bidirectional=False), n_mfcc=26, context=25, n_out=153)
+    assert isinstance(rnn.recurrent, torch.nn.RNN) and rnn.recurrent.nonlinearity == "tanh"
+    assert rnn.recurrent_backward is None
     assert net.dropout.p == pytest.approx(0.1)
     assert net.out.out_features == 153
 
 
 def test_bilstm_outputs_are_summed() -> None:
+    """h5 = W5 (h_forward + h_backward) + b5, the backward LSTM reading the utterance from its last frame."""
     net = _net().eval()
     x, lengths = _batch()
-    x, lengths = x[:1], lengths[:1]  # one full-length utterance: no packing involved
+    x, lengths = x[:1], lengths[:1]
     mask = frame_mask(lengths, x.shape[1])
     with torch.no_grad():
         h = net.frame_layers(x, lengths, mask)
-        r, _ = net.recurrent(h)  # (1, T, 2H): forward then backward
-        expected = net.out(net.recurrent_bn(r[..., :16] + r[..., 16:], mask))
-        assert torch.allclose(net(x, lengths), expected, atol=1e-6)
-        # and not the concatenation through some other path: a model using only one direction differs
-        assert not torch.allclose(net(x, lengths), net.out(net.recurrent_bn(r[..., :16], mask)), atol=1e-3)
+        forward, _ = net.recurrent(h)
+        backward, _ = net.recurrent_backward(h.flip(1))
+        expected = net.out(net.recurrent_bn(forward + backward.flip(1), mask))
+        torch.testing.assert_close(net(x, lengths), expected)
+        # the same weights as one torch bidirectional LSTM: its two output halves summed
+        bi = torch.nn.LSTM(16, 16, batch_first=True, bidirectional=True)
+        for name, value in net.recurrent.named_parameters():
+            getattr(bi, name).copy_(value)
+            getattr(bi, name + "_reverse").copy_(getattr(net.recurrent_backward, name))
+        both, _ = bi(h)
+        torch.testing.assert_close(forward + backward.flip(1), both[..., :16] + both[..., 16:])
+
+
+def test_reverse_within_length() -> None:
+    idx = reverse_within_length(torch.tensor([4, 2]), 5)
+    assert idx.tolist() == [[3, 2, 1, 0, 4], [1, 0, 2, 3, 4]]
 
 
 @pytest.mark.parametrize("context", [0, 1, 3, 25])

@@ -1,11 +1,19 @@
-"""The study's stimuli: donor choice, loudness, the manifest contract and check-stimuli, on the demo corpus."""
+"""The study's stimuli: donor choice, loudness, the manifest contract and check-stimuli (demo corpus)."""
 
 from __future__ import annotations
+
+import json
+import logging
+import re
+import shutil
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from generator import stimuli
+from generator.bvh import Motion, Skeleton
 from generator.stimuli import StimuliConfig, StimuliError
 
 # ------------------------------------------------------------------------------------------ donor choice
@@ -19,7 +27,7 @@ def _chain_case():
 def test_donors_are_the_next_longer_held_out_utterance_and_one_fallback():
     need, pools = _chain_case()
     donors = stimuli.choose_donors(need, pools, fps=60.0, seed=0, jitter_s=0.0)
-    # the smallest total gap: each takes the next longer one; only the longest needs the fallback, the shorter one
+    # the smallest total gap: each takes the next longer one; only the longest needs the (shorter) fallback
     assert donors == {"a": "b", "b": "c", "c": "d", "d": "long"}
 
 
@@ -50,7 +58,11 @@ def test_no_donor_long_enough_names_the_utterance():
 def test_two_utterances_competing_for_one_long_donor_is_an_error():
     # each motion is a frame shorter than its audio, so both need the one long fallback
     need = {"a": 400, "b": 400}
-    with pytest.raises(StimuliError, match=r"distinct donor .* the 2 longest utterances, frames needed: a \(400\), b \(400\), can only take the 1 motion\(s\) v \(450\)"):
+    with pytest.raises(
+        StimuliError,
+        match=r"distinct donor .* 2 longest utterances, frames needed: a \(400\), b \(400\), "
+        r"can only take the 1 motion\(s\) v \(450\)",
+    ):
         stimuli.choose_donors(need, [{"a": 399, "b": 399}, {"v": 450}], fps=60.0, seed=0)
     # equal lengths may donate to each other
     assert stimuli.choose_donors({"a": 400, "b": 400}, [{"a": 400, "b": 400}], fps=60.0, seed=0) == {
@@ -130,3 +142,388 @@ def test_config_validation(field, value, message):
     kwargs = {"study_id": "ok", field: value}
     with pytest.raises(StimuliError, match=message):
         StimuliConfig(**kwargs)
+
+
+# ------------------------------------------------------------------------- a stimulus set of the demo corpus
+
+EXPECTED_MANIFEST_KEYS = {
+    "schema_version", "study_id", "created_utc", "generator", "fps", "conditions", "utterances", "stimuli",
+}  # fmt: skip
+EXPECTED_GENERATOR_KEYS = {"version", "checkpoint_sha256", "config", "postprocess", "seed", "stimuli"}
+EXPECTED_UTTERANCE_KEYS = {"utterance", "duration_s", "audio"}
+EXPECTED_AUDIO_KEYS = {"path", "sha256", "sr", "n_samples"}
+EXPECTED_STIMULUS_KEYS = {
+    "id",
+    "utterance",
+    "condition",
+    "path",
+    "sha256",
+    "duration_s",
+    "fps",
+    "n_frames",
+    "donor",
+}
+
+
+def _link_dataset(src: Path, dst: Path, split) -> Path:
+    """A dataset folder of symlinks to src's files, with its own split.json (only names in the split)."""
+    from generator.dataset import save_split
+
+    for sub, ext in (("speech", "wav"), ("motion", "bvh")):
+        (dst / sub).mkdir(parents=True)
+        for name in (*split.test, *split.train, *split.val):
+            (dst / sub / f"{name}.{ext}").symlink_to(src / sub / f"{name}.{ext}")
+    save_split(dst, split)
+    return dst
+
+
+@pytest.fixture(scope="session")
+def demo_run(tmp_path_factory) -> tuple[Path, Path]:
+    """The demo corpus and a valid checkpoint on its skeleton: the demo preset with 16 units trained for one
+    epoch on 3 of the corpus's training utterances (a full epoch costs minutes on these CPUs; the predicted
+    condition only needs a working model). The checkpoint records the corpus's own test set."""
+    from generator.dataset import Split, load_split
+    from generator.democorpus import write_demo_corpus
+    from generator.presets import get_preset
+    from generator.train import train
+
+    root = tmp_path_factory.mktemp("demo")
+    corpus = root / "corpus"
+    write_demo_corpus(corpus)
+    split = load_split(corpus)
+    few = Split(config=split.config, test=split.test, train=split.train[:3], val=split.val[:1])
+    small = _link_dataset(corpus, root / "small", few)
+    base = get_preset("demo")
+    preset = replace(base, name="tiny", model=replace(base.model, hidden_units=16),
+                     train=replace(base.train, epochs=1))  # fmt: skip
+    result = train(small, preset, root / "run", seed=0, progress=False)
+    return corpus, result.best_path
+
+
+@pytest.fixture(scope="module")
+def stimulus_set(demo_run, tmp_path_factory) -> tuple[Path, dict]:
+    corpus, checkpoint = demo_run
+    out = tmp_path_factory.mktemp("stimuli") / "set"
+    manifest = stimuli.make_stimuli(
+        corpus, checkpoint, out, StimuliConfig(study_id="demo-test"), progress=False
+    )
+    return out, manifest
+
+
+def _flip_byte(path: Path) -> None:
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    path.write_bytes(bytes(data))
+
+
+def test_fifteen_held_out_utterances_with_three_conditions_and_audio(stimulus_set, demo_run):
+    from generator.dataset import load_split
+
+    out, manifest = stimulus_set
+    split = load_split(demo_run[0])
+    names = [u["utterance"] for u in manifest["utterances"]]
+    assert sorted(names) == sorted(split.test) and len(names) == 15
+    assert len(manifest["stimuli"]) == 45
+    assert {(s["utterance"], s["condition"]) for s in manifest["stimuli"]} == {
+        (n, c) for n in names for c in ("original", "predicted", "mismatched")
+    }
+    for entry in [*(u["audio"] for u in manifest["utterances"]), *manifest["stimuli"]]:
+        assert (out / entry["path"]).is_file()
+        assert stimuli.sha256_file(out / entry["path"]) == entry["sha256"]
+
+
+def test_motion_lasts_as_long_as_the_audio_on_one_skeleton(stimulus_set, demo_run):
+    import soundfile as sf
+
+    from generator.bvh import read_bvh
+
+    out, manifest = stimulus_set
+    reference = read_bvh(demo_run[0] / "motion" / f"{manifest['utterances'][0]['utterance']}.bvh").skeleton
+    audio_s = {}
+    for utt in manifest["utterances"]:
+        info = sf.info(str(out / utt["audio"]["path"]))
+        assert (info.format, info.subtype, info.channels) == ("WAV", "PCM_16", 1)
+        assert info.frames == utt["audio"]["n_samples"] and info.samplerate == utt["audio"]["sr"]
+        audio_s[utt["utterance"]] = info.frames / info.samplerate
+    for stim in manifest["stimuli"]:
+        motion = read_bvh(out / stim["path"])
+        assert motion.fps == pytest.approx(60.0) and stim["fps"] == 60.0
+        assert motion.n_frames == stim["n_frames"]
+        assert abs(motion.duration_s - audio_s[stim["utterance"]]) <= 1 / 60 + 1e-9
+        assert reference.difference(motion.skeleton) is None
+
+
+def test_mismatched_motion_is_a_recorded_donor_cut_at_its_end(stimulus_set, demo_run):
+    from generator.bvh import read_bvh
+    from generator.dataset import load_split
+
+    out, manifest = stimulus_set
+    corpus = demo_run[0]
+    split = load_split(corpus)
+    mismatched = [s for s in manifest["stimuli"] if s["condition"] == "mismatched"]
+    donors = [s["donor"] for s in mismatched]
+    assert all(s["donor"] != s["utterance"] for s in mismatched)
+    assert set(donors) <= set(split.test) | set(split.val) and not set(donors) & set(split.train)
+    assert len(set(donors)) == 15
+    assert all(s["donor"] is None for s in manifest["stimuli"] if s["condition"] != "mismatched")
+    for stim in mismatched:
+        donor = read_bvh(corpus / "motion" / f"{stim['donor']}.bvh")  # recorded at 60 fps, the display rate
+        assert donor.n_frames >= stim["n_frames"]
+        written = read_bvh(out / stim["path"])
+        np.testing.assert_allclose(written.values, donor.values[: stim["n_frames"]], atol=2e-4)
+    for stim in (s for s in manifest["stimuli"] if s["condition"] == "original"):
+        recorded = read_bvh(corpus / "motion" / f"{stim['utterance']}.bvh")
+        np.testing.assert_allclose(
+            read_bvh(out / stim["path"]).values, recorded.values[: stim["n_frames"]], atol=2e-4
+        )
+
+
+def test_every_clip_has_one_loudness(stimulus_set):
+    import soundfile as sf
+
+    out, manifest = stimulus_set
+    cfg = StimuliConfig(study_id="demo-test")
+    level = manifest["generator"]["stimuli"]["audio_level_dbfs"]
+    assert level <= cfg.target_dbfs
+    for utt in manifest["utterances"]:
+        x, sr = sf.read(str(out / utt["audio"]["path"]), dtype="float32")
+        assert stimuli.active_level_dbfs(x, sr=sr, cfg=cfg) == pytest.approx(level, abs=0.05)
+        assert np.abs(x).max() <= 10 ** (cfg.peak_ceiling_dbfs / 20) + 1e-4
+
+
+def test_manifest_schema_is_pinned(stimulus_set, demo_run):
+    import generator
+
+    out, manifest = stimulus_set
+    assert json.loads((out / "manifest.json").read_text()) == manifest
+    assert set(manifest) == EXPECTED_MANIFEST_KEYS
+    assert set(manifest["generator"]) == EXPECTED_GENERATOR_KEYS
+    assert all(set(u) == EXPECTED_UTTERANCE_KEYS for u in manifest["utterances"])
+    assert all(set(u["audio"]) == EXPECTED_AUDIO_KEYS for u in manifest["utterances"])
+    assert all(set(s) == EXPECTED_STIMULUS_KEYS for s in manifest["stimuli"])
+    assert manifest["schema_version"] == 1 and manifest["study_id"] == "demo-test"
+    assert manifest["conditions"] == ["original", "predicted", "mismatched"]
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", manifest["created_utc"])
+    gen = manifest["generator"]
+    assert gen["version"] == generator.__version__
+    assert gen["checkpoint_sha256"] == stimuli.sha256_file(demo_run[1])
+    assert gen["postprocess"] == "paper" and gen["seed"] == 0
+    assert gen["config"]["preset"]["name"] == "tiny"
+    for stim in manifest["stimuli"]:
+        assert stim["id"] == f"{stim['utterance']}/{stim['condition']}"
+        assert stim["path"] == f"motion/{stim['utterance']}/{stim['condition']}.bvh"
+        assert stim["duration_s"] == pytest.approx((stim["n_frames"] - 1) / stim["fps"])
+
+
+def test_check_stimuli_passes_on_a_fresh_set(stimulus_set, capsys):
+    from generator.__main__ import main
+
+    out, _ = stimulus_set
+    assert stimuli.check_stimuli(out) == []
+    assert main(["check-stimuli", str(out)]) == 0
+    assert "all 60 files match" in capsys.readouterr().out
+
+
+def test_a_flipped_byte_in_any_file_is_named(stimulus_set, tmp_path):
+    out, manifest = stimulus_set
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    files = [u["audio"]["path"] for u in manifest["utterances"]] + [s["path"] for s in manifest["stimuli"]]
+    for rel in files:
+        _flip_byte(copy / rel)
+    problems = stimuli.check_stimuli(copy)
+    for rel in files:
+        assert any(p.startswith(f"{copy / rel}: sha256") for p in problems), rel
+
+
+@pytest.mark.parametrize("which", ["audio", "predicted"])
+def test_check_stimuli_names_the_one_changed_file(stimulus_set, tmp_path, capsys, which):
+    from generator.__main__ import main
+
+    out, manifest = stimulus_set
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    if which == "audio":
+        rel = manifest["utterances"][3]["audio"]["path"]
+    else:
+        rel = next(s["path"] for s in manifest["stimuli"] if s["condition"] == "predicted")
+    _flip_byte(copy / rel)
+    assert main(["check-stimuli", str(copy)]) == 1
+    err = capsys.readouterr().err
+    *problems, summary = err.strip().splitlines()
+    assert f"{copy / rel}: sha256 is" in problems[0]
+    # only that file is named (a flip inside a number may also make it unreadable as BVH)
+    assert all(p.startswith(f"{copy / rel}: ") for p in problems)
+    assert summary == f"{copy}: {len(problems)} problem(s)"
+
+
+def test_check_stimuli_reports_missing_files_and_wrong_lengths(stimulus_set, tmp_path):
+    out, manifest = stimulus_set
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    edited = json.loads((copy / "manifest.json").read_text())
+    gone = edited["stimuli"][0]["path"]
+    (copy / gone).unlink()
+    edited["stimuli"][1]["n_frames"] += 5
+    (copy / "manifest.json").write_text(json.dumps(edited))
+    problems = stimuli.check_stimuli(copy)
+    first_frames = manifest["stimuli"][1]["n_frames"]
+    assert f"{copy / gone}: missing (listed in manifest.json)" in problems
+    assert any(
+        p.startswith(
+            f"{copy / edited['stimuli'][1]['path']}: {first_frames} frames, "
+            f"the manifest says {first_frames + 5}"
+        )
+        for p in problems
+    )
+
+
+def test_check_stimuli_rejects_a_manifest_of_another_schema(stimulus_set, tmp_path):
+    out, _ = stimulus_set
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    edited = json.loads((copy / "manifest.json").read_text())
+    edited["schema_version"] = 2
+    (copy / "manifest.json").write_text(json.dumps(edited))
+    assert stimuli.check_stimuli(copy) == [
+        f"{copy / 'manifest.json'}: schema_version 2 is not 1, the one known"
+    ]
+    edited["schema_version"] = 1
+    edited["stimuli"][0]["donor"] = "utt_9999"  # stimuli[0] is an original
+    mismatched = next(i for i, st in enumerate(edited["stimuli"]) if st["condition"] == "mismatched")
+    edited["stimuli"][mismatched]["donor"] = edited["stimuli"][mismatched]["utterance"]
+    edited["stimuli"][1]["n_frames"] = "212"
+    edited["utterances"][0]["audio"]["sr"] = True
+    utt = edited["stimuli"][mismatched]["utterance"]
+    assert stimuli.manifest_problems(edited, "m.json") == [
+        "m.json: utterances[0].audio: sr True is not an integer >= 1",
+        "m.json: stimuli[0]: donor 'utt_9999' given for condition 'original'; only mismatched has one",
+        "m.json: stimuli[1]: n_frames '212' is not an integer >= 1",
+        f"m.json: stimuli[{mismatched}]: a mismatched stimulus needs a donor other than {utt!r}, "
+        f"found {utt!r}",
+    ]
+    del edited["fps"]
+    assert stimuli.manifest_problems(edited, "m.json") == ["m.json: missing keys ['fps']"]
+
+
+# --------------------------------------------------------------------------------------------- error cases
+
+
+def test_fewer_held_out_utterances_than_asked(demo_run, tmp_path):
+    corpus, checkpoint = demo_run
+    with pytest.raises(
+        StimuliError, match=r"split\.json holds 15 held-out \(test\) utterances, fewer than the 16"
+    ):
+        stimuli.make_stimuli(
+            corpus, checkpoint, tmp_path / "out", StimuliConfig(study_id="x", n_utterances=16)
+        )
+    assert not (tmp_path / "out").exists()
+
+
+def test_no_donor_long_enough(demo_run, tmp_path):
+    from generator.dataset import Split, load_split
+
+    corpus, checkpoint = demo_run
+    split = load_split(corpus)
+    lengths = {n: (corpus / "motion" / f"{n}.bvh").stat().st_size for n in (*split.test, *split.val)}
+    longest = max(split.test, key=lengths.__getitem__)
+    # only the shortest validation utterance stays a non-training one; the others become training ones
+    keep_val = min(split.val, key=lengths.__getitem__)
+    moved = Split(
+        split.config, split.test, tuple(sorted(set(split.train) | set(split.val) - {keep_val})), (keep_val,)
+    )
+    data = _link_dataset(corpus, tmp_path / "data", moved)
+    with pytest.raises(StimuliError, match=f"no donor long enough for {longest}"):
+        stimuli.make_stimuli(data, checkpoint, tmp_path / "out", StimuliConfig(study_id="x"), progress=False)
+    assert not (tmp_path / "out").exists()
+
+
+def test_checkpoint_on_another_skeleton(demo_run, tmp_path):
+    from generator.bvh import read_bvh, write_bvh
+    from generator.dataset import load_split
+
+    corpus, checkpoint = demo_run
+    split = load_split(corpus)
+    data = tmp_path / "data"
+    shutil.copytree(corpus / "speech", data / "speech", symlinks=True)
+    (data / "motion").mkdir()
+    for bvh in sorted((corpus / "motion").glob("*.bvh")):
+        motion = read_bvh(bvh)
+        sk = motion.skeleton
+        offsets = np.array(sk.offsets)
+        offsets[-1, 0] += 2.5  # the last joint's bone is longer
+        moved = Skeleton(sk.names, sk.parents, offsets, sk.channels, sk.end_sites)
+        write_bvh(Motion(moved, motion.frame_time_s, motion.values), data / "motion" / bvh.name)
+    shutil.copy(corpus / "split.json", data / "split.json")
+    assert load_split(data).test == split.test
+    with pytest.raises(StimuliError, match=r"its training skeleton differs from the dataset's .*offset"):
+        stimuli.make_stimuli(data, checkpoint, tmp_path / "out", StimuliConfig(study_id="x"), progress=False)
+
+
+def test_checkpoint_trained_on_another_split(demo_run, tmp_path):
+    from generator.dataset import Split, load_split
+
+    corpus, checkpoint = demo_run
+    split = load_split(corpus)
+    # a split in which one of the checkpoint's training utterances is held out instead
+    trained = json.loads((checkpoint.parent / "config.json").read_text())["split"]["train"][0]
+    swapped = sorted(split.test)[0]
+    other = Split(
+        split.config,
+        tuple(sorted(set(split.test) - {swapped} | {trained})),
+        tuple(sorted(set(split.train) - {trained} | {swapped})),
+        split.val,
+    )
+    data = _link_dataset(corpus, tmp_path / "data", other)
+    with pytest.raises(
+        StimuliError, match=rf"trained or validated on held-out utterance\(s\) \['{trained}'\]"
+    ):
+        stimuli.make_stimuli(data, checkpoint, tmp_path / "out", StimuliConfig(study_id="x"), progress=False)
+
+
+def test_out_folder_of_another_study_is_never_overwritten(stimulus_set, demo_run, tmp_path):
+    out, _ = stimulus_set
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    before = {p: p.read_bytes() for p in copy.rglob("*") if p.is_file()}
+    for force in (False, True):
+        with pytest.raises(
+            StimuliError, match=r"holds study 'demo-test'; it is never overwritten by study 'other'"
+        ):
+            stimuli.make_stimuli(*demo_run, copy, StimuliConfig(study_id="other"), force=force)
+    assert {p: p.read_bytes() for p in copy.rglob("*") if p.is_file()} == before
+
+
+def test_out_folder_with_foreign_files_is_refused(demo_run, tmp_path):
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "notes.txt").write_text("mine")
+    with pytest.raises(
+        StimuliError, match=r"not empty \(1 files, e\.g\. \['notes\.txt'\]\) and holds no manifest"
+    ):
+        stimuli.make_stimuli(*demo_run, tmp_path / "out", StimuliConfig(study_id="x"))
+
+
+def test_same_study_is_replaced_only_with_force(stimulus_set, demo_run, tmp_path, caplog):
+    out, manifest = stimulus_set
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    with pytest.raises(StimuliError, match=r"already holds study 'demo-test' \(61 files\); pass --force"):
+        stimuli.make_stimuli(*demo_run, copy, StimuliConfig(study_id="demo-test"))
+    (copy / "extra.txt").write_text("not the generator's")
+    with pytest.raises(StimuliError, match=r"1 files not in its manifest \(e\.g\. \['extra\.txt'\]\)"):
+        stimuli.make_stimuli(*demo_run, copy, StimuliConfig(study_id="demo-test"), force=True)
+    (copy / "extra.txt").unlink()
+    with caplog.at_level(logging.WARNING, logger="generator.stimuli"):
+        new = stimuli.make_stimuli(
+            *demo_run,
+            copy,
+            StimuliConfig(study_id="demo-test", n_utterances=5, seed=1),
+            force=True,
+            progress=False,
+        )
+    assert "replaced study 'demo-test'" in caplog.text and "deleted the 61 files" in caplog.text
+    # a seeded sample of 5 of the 15 held-out utterances, nothing of the old set left
+    assert new["generator"]["seed"] == 1 and len(new["utterances"]) == 5
+    assert len([p for p in copy.rglob("*") if p.is_file()]) == 1 + 5 * 4
+    assert stimuli.check_stimuli(copy) == []
+    assert json.loads((copy / "manifest.json").read_text()) == new

@@ -1,7 +1,8 @@
-"""Fixtures of the study app's tests: a small real stimulus folder, the app over SQLite or PostgreSQL, a live server.
+"""Fixtures of the study tests: a small real stimulus folder, the app over SQLite or PostgreSQL, a live
+server.
 
-The stimulus folder is written here with numpy text output and soundfile, independent of `generator`, so that the
-study tests run alone. Helper E2's browser test uses `stimuli_dir`, `live_server` and `RESEARCHER`.
+The stimulus folder is written here with numpy text output and soundfile, independent of `generator`, so that
+the study tests run alone. Helper E2's browser test uses `stimuli_dir`, `live_server` and `RESEARCHER`.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import hashlib
 import io
 import json
 import re
+import shutil
 import threading
 import uuid
 from collections.abc import Iterator
@@ -117,7 +119,7 @@ def _sha256(path: Path) -> str:
 
 
 def write_stimulus_folder(root: Path, *, study_id: str = "fixture", n_utterances: int = N_UTTERANCES) -> Path:
-    """Write `n_utterances` x 3 conditions of 2-3 s BVH + WAV and their manifest.json; return the manifest path."""
+    """Write `n_utterances` x 3 conditions of 2-3 s BVH + WAV and manifest.json; returns the manifest path."""
     utterances, stimuli = [], []
     for u in range(n_utterances):
         name = f"utt_{u:04d}"
@@ -215,44 +217,87 @@ def postgres_url() -> Iterator[str]:
         admin.dispose()
 
 
-def make_app(database_url: str, stimuli: Path, **extra: object):
-    """An app in testing mode over `database_url` with the stimuli loaded and RESEARCHER's credential accepted.
+def app_config(database_url: str, **extra: object) -> dict:
+    """The config of every test app: testing mode, a fixed secret key, RESEARCHER's password accepted."""
+    return {
+        "TESTING": True,
+        "DATABASE_URL": database_url,
+        "SECRET_KEY": "test-secret-key",
+        "STIMULI_DIR": None,
+        "RESEARCHER_PASSWORD": RESEARCHER[1],
+        **extra,
+    }
 
-    The credential comes as the RESEARCHER_PASSWORD config (as from STUDY_RESEARCHER_PASSWORD), which spares every
-    test a scrypt hash; tests/study/test_researcher.py covers the stored hash of `set-researcher-password`.
+
+def make_app(database_url: str, stimuli: Path, **extra: object):
+    """An app in testing mode over `database_url`, the stimuli loaded, RESEARCHER's credential accepted.
+
+    The credential comes as the RESEARCHER_PASSWORD config (as from STUDY_RESEARCHER_PASSWORD), which spares
+    every test a scrypt hash; tests/study/test_researcher.py covers the stored hash of
+    `set-researcher-password`.
     """
-    app = create_app(
-        {
-            "TESTING": True,
-            "DATABASE_URL": database_url,
-            "SECRET_KEY": "test-secret-key",
-            "STIMULI_DIR": None,
-            "RESEARCHER_PASSWORD": RESEARCHER[1],
-            **extra,
-        }
-    )
+    app = create_app(app_config(database_url, **extra))
     with app.app_context():
         init_db(drop=True)
         load_stimuli(stimuli / "manifest.json")
     return app
 
 
+@pytest.fixture(scope="session")
+def sqlite_template(tmp_path_factory: pytest.TempPathFactory, stimuli_dir: Path) -> Path:
+    """A SQLite file with the tables and the fixture stimuli loaded, copied for each test (faster)."""
+    path = tmp_path_factory.mktemp("template") / "study.db"
+    app = make_app(f"sqlite:///{path}", stimuli_dir)
+    app.extensions["study_db"].engine.dispose()  # the last connection closing folds the WAL into the file
+    return path
+
+
+@pytest.fixture(scope="session")
+def postgres_loaded(postgres_url: str, stimuli_dir: Path) -> str:
+    """The session's PostgreSQL database with the tables and the fixture stimuli loaded once."""
+    app = make_app(postgres_url, stimuli_dir)
+    app.extensions["study_db"].engine.dispose()
+    return postgres_url
+
+
+def reset_postgres(app) -> None:
+    """Back to the state of `make_app`: no participants or researchers, only the fixture study, active."""
+    engine = app.extensions["study_db"].engine
+    with engine.begin() as conn:
+        conn.exec_driver_sql(
+            "TRUNCATE events, ratings, attention_responses, trial_slots, trials, participants, researchers "
+            "RESTART IDENTITY CASCADE"
+        )
+        others = "SELECT id FROM studies WHERE study_id <> 'fixture'"
+        their_utterances = f"SELECT id FROM utterances WHERE study_pk IN ({others})"
+        conn.exec_driver_sql(f"DELETE FROM stimuli WHERE utterance_pk IN ({their_utterances})")
+        conn.exec_driver_sql(f"DELETE FROM utterances WHERE study_pk IN ({others})")
+        conn.exec_driver_sql("DELETE FROM studies WHERE study_id <> 'fixture'")
+        conn.exec_driver_sql("UPDATE studies SET is_active = TRUE")
+
+
 @pytest.fixture(params=["sqlite", "postgres"])
-def app(request: pytest.FixtureRequest, tmp_path: Path, stimuli_dir: Path):
-    """The app over a fresh database with the fixture stimuli loaded: file SQLite, and PostgreSQL when reachable."""
+def app(request: pytest.FixtureRequest, tmp_path: Path):
+    """The app over a fresh database with the fixture stimuli: file SQLite, and PostgreSQL when reachable."""
     if request.param == "sqlite":
-        url = f"sqlite:///{tmp_path / 'study.db'}"
+        db = tmp_path / "study.db"
+        shutil.copyfile(request.getfixturevalue("sqlite_template"), db)
+        url = f"sqlite:///{db}"
     else:
-        url = request.getfixturevalue("postgres_url")
-    app = make_app(url, stimuli_dir)
+        url = request.getfixturevalue("postgres_loaded")
+    app = create_app(app_config(url))
+    if request.param == "postgres":
+        reset_postgres(app)
     yield app
     app.extensions["study_db"].engine.dispose()
 
 
 @pytest.fixture
-def sqlite_app(tmp_path: Path, stimuli_dir: Path):
+def sqlite_app(tmp_path: Path, sqlite_template: Path):
     """The app over file SQLite only, for tests of validation that happens before any storage."""
-    app = make_app(f"sqlite:///{tmp_path / 'study.db'}", stimuli_dir)
+    db = tmp_path / "study.db"
+    shutil.copyfile(sqlite_template, db)
+    app = create_app(app_config(f"sqlite:///{db}"))
     yield app
     app.extensions["study_db"].engine.dispose()
 
@@ -275,7 +320,7 @@ class LiveServer:
 
 @pytest.fixture(scope="module")
 def live_server(tmp_path_factory: pytest.TempPathFactory, stimuli_dir: Path) -> Iterator[LiveServer]:
-    """The app over a file SQLite database served on 127.0.0.1:<free port> by werkzeug in a background thread."""
+    """The app over file SQLite, served on 127.0.0.1:<free port> by werkzeug in a background thread."""
     db = tmp_path_factory.mktemp("live") / "study.db"
     app = make_app(f"sqlite:///{db}", stimuli_dir)
     server = make_server("127.0.0.1", 0, app, threaded=True)

@@ -43,7 +43,9 @@ def row_counts(app) -> dict[str, int]:
         return {
             "participants": s.scalar(select(func.count()).select_from(Participant)),
             "ratings": s.scalar(select(func.count()).select_from(Rating)),
-            "submitted": s.scalar(select(func.count()).select_from(Trial).where(Trial.submitted_at.is_not(None))),
+            "submitted": s.scalar(
+                select(func.count()).select_from(Trial).where(Trial.submitted_at.is_not(None))
+            ),
             "attention": s.scalar(select(func.count()).select_from(AttentionResponse)),
             "events": s.scalar(select(func.count()).select_from(Event)),
         }
@@ -56,6 +58,7 @@ class Walker:
         self.app = app
         self.client = app.test_client()
         self.params = params
+        self._token: tuple[str | None, str] | None = None  # (the session's raw token, its signed form)
 
     def start(self, *, width: int = 1280, height: int = 800) -> str:
         """Entry + consent; returns where the app redirects."""
@@ -63,7 +66,12 @@ class Walker:
         assert page.status_code == 200, page.text
         r = self.client.post(
             "/consent",
-            data={"csrf_token": csrf(page.text), "consent": "yes", "screen_width": width, "screen_height": height}
+            data={
+                "csrf_token": csrf(page.text),
+                "consent": "yes",
+                "screen_width": width,
+                "screen_height": height,
+            }
             | self.params,
         )
         assert r.status_code == 302, r.text
@@ -75,7 +83,11 @@ class Walker:
 
     def participant(self) -> Participant:
         with self.app.app_context():
-            return get_session().scalars(select(Participant).where(Participant.public_id == self.public_id())).one()
+            return (
+                get_session()
+                .scalars(select(Participant).where(Participant.public_id == self.public_id()))
+                .one()
+            )
 
     def pass_sound_check(self) -> str:
         page = self.client.get("/p/instructions")
@@ -90,11 +102,17 @@ class Walker:
         return trial_config(r.text)
 
     def token(self) -> str:
-        """The session's CSRF token, as every page carries it in <meta name="csrf-token">."""
-        page = self.client.get("/p/", follow_redirects=True)
-        match = META_CSRF_RE.search(page.text)
-        assert match, page.text
-        return match.group(1)
+        """The session's CSRF token, as every page carries it in <meta name="csrf-token">; read once, since it
+        stays valid for the whole session."""
+        with self.client.session_transaction() as sess:
+            raw = sess.get("csrf_token")
+        if self._token is None or self._token[0] != raw:
+            page = self.client.get("/p/", follow_redirects=True)
+            match = META_CSRF_RE.search(page.text)
+            assert match, page.text
+            with self.client.session_transaction() as sess:
+                self._token = (sess.get("csrf_token"), match.group(1))
+        return self._token[1]
 
     def submit(self, index: int, body: object, *, token: str | None = "session"):
         """POST a trial's answers; token="session" fetches the valid token, None sends none."""
@@ -106,12 +124,14 @@ class Walker:
     def answer_check(self, check_id: str, answer: int) -> str:
         page = self.client.get(f"/p/check/{check_id}")
         assert page.status_code == 200, page.status_code
-        r = self.client.post(f"/p/check/{check_id}", data={"csrf_token": csrf(page.text), "answer": str(answer)})
+        r = self.client.post(
+            f"/p/check/{check_id}", data={"csrf_token": csrf(page.text), "answer": str(answer)}
+        )
         assert r.status_code == 302, r.text
         return r.headers["Location"]
 
     def complete(self, *, rating: int = 4, checks: dict[str, int] | None = None) -> str:
-        """Walk every step to the end page; `checks` gives attention-check answers (default: the right ones)."""
+        """Walk every step to the end page; `checks` gives the attention-check answers (default: right)."""
         checks = checks if checks is not None else {"AC1": 2, "AC2": 6}
         loc = self.start() if "participant" not in self._session() else "/p/"
         for _ in range(100):

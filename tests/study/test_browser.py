@@ -292,15 +292,45 @@ CONDITION_NAMES = ("original", "predicted", "mismatched")
 POSITIONS = ("left", "centre", "right")
 QUESTIONS = ("Q1", "Q2", "Q3")
 DEFINITION = json.loads((REPO / "study" / "definitions" / "paper.json").read_text())
-# Every frame, record the player's state; the player stamps each audio-clock reading with performance.now().
+# After every frame the page draws, record the player's state with the audio context's own clock, read at that
+# moment. `window.__holdAt = t` hides the page (as a tab switch does) in the first frame at audio time >= t:
+# done in the page, because a round trip through Playwright can take longer than a clip here.
 SAMPLER_JS = """
 window.__samples = [];
-const sample = () => {
-  const state = window.trialState;
-  if (state && state.loaded) window.__samples.push(state);
-  requestAnimationFrame(sample);
+window.__holdAt = null;
+window.__contexts = [];
+const PageAudioContext = window.AudioContext;
+window.AudioContext = class extends PageAudioContext {
+  constructor(options) {
+    super(options);
+    window.__contexts.push(this);
+  }
 };
-requestAnimationFrame(sample);
+window.__setHidden = (hidden) => {
+  if (hidden) {
+    Object.defineProperty(document, 'visibilityState', { value: 'hidden', configurable: true });
+    Object.defineProperty(document, 'hidden', { value: true, configurable: true });
+  } else {
+    delete document.visibilityState;
+    delete document.hidden;
+  }
+  document.dispatchEvent(new Event('visibilitychange'));
+};
+const afterFrame = () => {
+  const state = window.trialState;
+  if (!state || !state.loaded) return;
+  const contextTime = window.__contexts[0].currentTime;
+  window.__samples.push({ ...state, contextTime, contextReadMs: performance.now() });
+  if (window.__holdAt !== null && state.audioTime >= window.__holdAt && !state.ended) {
+    window.__holdAt = null;
+    window.__setHidden(true);
+  }
+};
+const pageRequestAnimationFrame = window.requestAnimationFrame.bind(window);
+window.requestAnimationFrame = (callback) => pageRequestAnimationFrame((timestamp) => {
+  callback(timestamp);
+  afterFrame();
+});
 """
 # Scene background of the viewports (STAGE_STYLE.background in trial.js); figure pixels are far from it.
 STAGE_BACKGROUND_RGB = np.array([0xE4, 0xE4, 0xE2])
@@ -385,10 +415,10 @@ def answer_with_keyboard(page, trial_index: int) -> None:
             )
 
 
-def check_sync(samples: list[dict], where: str) -> None:
-    """Every drawn frame posed every mixer at the audio time, and the audio time ran with real time."""
+def check_sync(samples: list[dict], where: str, *, uninterrupted: bool) -> None:
+    """Every drawn frame posed every mixer at the audio time, and that time is the audio context's clock."""
     frames = {s["frames"]: s for s in samples}  # one per drawn frame
-    playing = [s for s in frames.values() if 0 < s["audioTime"] and not s["ended"]]
+    playing = [s for s in frames.values() if 0 < s["audioTime"] < s["durationS"]]
     assert len(playing) >= 3, f"{where}: only {len(playing)} frames drawn during playback"
     for s in frames.values():
         off = max(abs(m - s["audioTime"]) for m in s["mixerTimes"])
@@ -396,16 +426,74 @@ def check_sync(samples: list[dict], where: str) -> None:
             f"{where}: frame {s['frames']} has mixers {s['mixerTimes']} at audio {s['audioTime']}"
         )
     audio = np.array([s["audioTime"] for s in playing])
-    wall_s = np.array([s["clockReadMs"] for s in playing]) / 1000
     assert np.all(np.diff(audio) >= 0), f"{where}: the audio clock went backwards"
-    # The audio clock runs at real speed. Not to the millisecond: on a loaded machine the audio thread falls
-    # behind (the sound itself is late then, and the motion with it, which is the point of following the audio).
-    rate = (audio[-1] - audio[0]) / (wall_s[-1] - wall_s[0])
-    assert 0.8 < rate < 1.2, f"{where}: the audio clock ran at {rate:.2f} x real time"
-    lag = (wall_s - wall_s[0]) - (audio - audio[0])
-    assert np.abs(lag).max() < 0.3, (
-        f"{where}: the audio clock strayed {np.abs(lag).max():.3f} s from real time"
+    if not uninterrupted:
+        return
+    # Audio time minus the context's clock stays constant over a playback (the start time plus the latencies),
+    # up to the audio callbacks' granularity (10-20 ms here). The context's clock is read after the frame was
+    # drawn, so it is taken back by the drawing time. Wall time alone is no reference: under load the audio
+    # thread itself falls behind, and the motion must follow the sound, not the wall clock.
+    context_s = np.array([s["contextTime"] - (s["contextReadMs"] - s["clockReadMs"]) / 1000 for s in playing])
+    spread = np.ptp(audio - context_s)
+    assert spread < 0.04, f"{where}: audio time strays {spread:.3f} s from the audio context's clock"
+
+
+def logged_events(app, public_id: str) -> dict[int, list[str]]:
+    """The playback events the server stored for one participant, per trial index, in client-time order."""
+    from sqlalchemy import select
+
+    from study.db import get_session
+    from study.models import Event, Participant, Trial
+
+    with app.app_context():
+        rows = get_session().execute(
+            select(Trial.trial_index, Event.type)
+            .join(Event, Event.trial_pk == Trial.id)
+            .join(Participant, Participant.id == Trial.participant_pk)
+            .where(Participant.public_id == public_id)
+            .order_by(Trial.trial_index, Event.t_client_ms)
+        )
+        events: dict[int, list[str]] = {}
+        for trial_index, kind in rows:
+            events.setdefault(trial_index, []).append(kind)
+    return events
+
+
+def wait_for_status(page, message: str) -> None:
+    page.wait_for_function("(m) => document.getElementById('status').textContent === m", arg=message)
+
+
+def played_to_end(page) -> None:
+    page.wait_for_function(
+        "window.trialState.ended && window.trialState.audioTime === window.trialState.durationS",
+        timeout=20_000,
     )
+
+
+def hold_and_shoot(
+    page, at_s: float, stage_box: dict, *, artifact: Path | None = None
+) -> tuple[float, bytes]:
+    """Hide the page at audio time `at_s`, check that sound and motion stand still, screenshot, resume.
+
+    Returns the audio time of the held frame and the canvas PNG.
+    """
+    page.evaluate(f"window.__holdAt = {at_s}")
+    page.wait_for_function("document.visibilityState === 'hidden' && window.trialState.frames > 0")
+    page.wait_for_function("document.getElementById('play').getAttribute('aria-disabled') === 'false'")
+    held = page.evaluate("window.trialState")
+    page.wait_for_timeout(400)
+    still = page.evaluate("window.trialState")
+    assert not still["ended"], f"the clip ended before the hold at {at_s} s"
+    assert still["audioTime"] == held["audioTime"] and still["mixerTimes"] == held["mixerTimes"], (
+        f"the clock ran on while the page was hidden: {held['audioTime']} -> {still['audioTime']}"
+    )
+    shot = page.screenshot(clip=stage_box)
+    if artifact is not None:
+        page.screenshot(path=artifact, full_page=True)
+    page.evaluate("window.__setHidden(false)")
+    page.click("#play")
+    page.wait_for_function(f"window.trialState.audioTime > {still['audioTime']}")
+    return still["audioTime"], shot
 
 
 def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
@@ -416,12 +504,10 @@ def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
     duration_s = {u["utterance"]: u["duration_s"] for u in manifest["utterances"]}
     stimulus_files = [Path(s["path"]).name for s in manifest["stimuli"]]
     checks = {c["id"]: c["answer"] for c in DEFINITION["attention_checks"]}
-    live_server.app.config["SESSION_REFRESH_EACH_REQUEST"] = False  # DEV-ONLY
     context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT)
     context.add_init_script(SAMPLER_JS)
     page = start_participant(context, live_server.url)
     ended_audio_s: dict[int, float] = {}
-    previous_prefetch = None
     trial_index = 0
     while True:
         if "/p/check/" in page.url:
@@ -429,7 +515,6 @@ def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
             page.click(f'label:has(input[name=answer][value="{checks[check_id]}"])')
             with page.expect_navigation():
                 page.click("form button[type=submit]")
-            previous_prefetch = None
             continue
         if page.url.endswith("/p/end"):
             break
@@ -443,22 +528,6 @@ def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
         page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)
         assert radios_state(page) == [63, 63], f"{where}: ratings unlocked before playback"
         assert page.is_disabled("#submit")
-        if previous_prefetch is not None:
-            # Prefetched on the previous page: this page's four files come from the HTTP cache.
-            assert [config["audio_url"], *config["motion_urls"]] == [
-                previous_prefetch["audio_url"],
-                *previous_prefetch["motion_urls"],
-            ]
-            sizes = page.evaluate(
-                """(urls) => urls.map((url) => performance.getEntriesByName(new URL(url, location.href).href)
-                  .map((entry) => entry.transferSize)).flat()""",
-                [config["audio_url"], *config["motion_urls"]],
-            )
-            assert sizes == [0, 0, 0, 0], (
-                f"{where}: transfer sizes {sizes}, expected all four from the HTTP cache (a session cookie that"
-                " changes on every response, with Vary: Cookie, makes every prefetch a miss)"
-            )
-        previous_prefetch = config["prefetch"]
         if trial_index == 0:
             # Also warms up the screenshot machinery, whose first call takes seconds, longer than a clip.
             page.screenshot(path=ARTIFACTS / "trial-before-play.png", full_page=True)
@@ -470,13 +539,14 @@ def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
         else:
             page.click("#play")
         if trial_index == 0:
-            page.wait_for_function("window.trialState.audioTime > 0.3", timeout=10_000)
-            first = page.screenshot(clip=stage_box)
-            t_first = page.evaluate("window.trialState.audioTime")
+            # Two frames at two audio times, each held by hiding the page (which suspends sound and motion
+            # together), so the screenshots do not race the clip on a slow machine.
+            t_first, first = hold_and_shoot(page, 0.3, stage_box)
             assert radios_state(page) == [63, 63], f"{where}: ratings unlocked during the first playback"
-            page.wait_for_function(f"window.trialState.audioTime > {t_first + 0.5}", timeout=10_000)
-            second = page.screenshot(clip=stage_box)
-            page.screenshot(path=ARTIFACTS / "trial-playing.png", full_page=True)
+            t_second, second = hold_and_shoot(
+                page, t_first + 0.5, stage_box, artifact=ARTIFACTS / "trial-playing.png"
+            )
+            assert radios_state(page) == [63, 63], f"{where}: ratings unlocked during the first playback"
             rgb_a, counts_a = figure_pixels(first)
             rgb_b, counts_b = figure_pixels(second)
             assert min(counts_a) > 500 and min(counts_b) > 500, (
@@ -484,12 +554,14 @@ def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
             )
             changed = np.abs(rgb_a - rgb_b).max(axis=2) > 40
             moved = [int(changed[:, cols].sum()) for cols in np.array_split(np.arange(changed.shape[1]), 3)]
-            assert min(moved) > 200, f"pixels changed per third between the two times: {moved}"
-        page.wait_for_function("window.trialState.ended", timeout=20_000)
+            assert min(moved) > 200, (
+                f"pixels changed per third between {t_first:.2f} s and {t_second:.2f} s: {moved}"
+            )
+        played_to_end(page)
         assert radios_state(page) == [63, 0], f"{where}: ratings still locked after the end"
         assert page.is_enabled("#submit")
         samples = page.evaluate("window.__samples")
-        check_sync(samples, where)
+        check_sync(samples, where, uninterrupted=trial_index != 0)
         ended_audio_s[trial_index] = page.evaluate("window.trialState.audioTime")
         if trial_index == 1:
             answer_with_keyboard(page, trial_index)
@@ -503,7 +575,11 @@ def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
             answer_with_mouse(page, trial_index)
             page.screenshot(path=ARTIFACTS / "trial-answered.png", full_page=True)
         with page.expect_navigation():
-            page.click("#submit")
+            if trial_index == 1:  # the whole trial by keyboard: play, answers, submit
+                page.focus("#submit")
+                page.keyboard.press("Enter")
+            else:
+                page.click("#submit")
         trial_index += 1
 
     assert trial_index == DEFINITION["n_trials"]
@@ -524,7 +600,157 @@ def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
     }
     assert {r["excluded"] for r in rows} == {"false"}
     assert all(int(r["response_time_ms"]) > 0 for r in rows)
+    # Playback was logged: a play and an end on every trial, the first trial's two holds as tab switches (and,
+    # from Chromium, a last visibility_hidden as each page is left).
+    events = logged_events(live_server.app, pid)
+    for i in range(DEFINITION["n_trials"]):
+        assert {"play", "ended"} <= set(events[i]), f"trial {i}: events {events[i]}"
+    holds = ["play", *["visibility_hidden", "pause", "visibility_visible", "play"] * 2]
+    assert [e for e in events[0] if e != "ended"][: len(holds)] == holds, events[0]
     # The sound each trial played was its utterance's: it ended at that utterance's duration.
     utterance = {int(r["trial_index"]): r["utterance_id"] for r in rows}
     for i, t_end in ended_audio_s.items():
         assert t_end == pytest.approx(duration_s[utterance[i]], abs=1e-3), f"trial {i}"
+
+
+# Autoplay refused until the test allows it: what a browser does to sound that does not follow a user gesture.
+BLOCKED_AUDIO_JS = """
+window.__allowAudio = false;
+const PageAudioContext = window.AudioContext;
+window.AudioContext = class extends PageAudioContext {
+  constructor(options) {
+    super(options);
+    this.suspend();
+  }
+  resume() {
+    if (window.__allowAudio) return super.resume();
+    return Promise.reject(new DOMException('playback needs a user gesture', 'NotAllowedError'));
+  }
+};
+"""
+
+
+def test_blocked_audio_says_so_and_plays_once_allowed(browser, live_server) -> None:
+    context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT)
+    context.add_init_script(BLOCKED_AUDIO_JS)
+    page = start_participant(context, live_server.url)
+    text = json.loads(page.text_content("#trial-config"))["text"]
+    page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)
+    page.click("#play")
+    page.wait_for_function(
+        f"document.getElementById('status').textContent === {json.dumps(text['audio_blocked'])}"
+    )
+    assert page.get_attribute("#play", "aria-disabled") == "false"  # the participant can try again
+    assert page.evaluate("window.trialState.audioTime") == 0
+    assert radios_state(page) == [63, 63]
+    page.evaluate("window.__allowAudio = true")
+    page.click("#play")
+    played_to_end(page)
+    assert radios_state(page) == [63, 0]
+    context.close()
+
+
+def test_submit_shows_refusals_and_retries_failures_keeping_the_answers(
+    browser, live_server, tmp_path: Path
+) -> None:
+    context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT)
+    page = start_participant(context, live_server.url)
+    config = json.loads(page.text_content("#trial-config"))
+    page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)
+    page.click("#play")
+    played_to_end(page)
+    answer_with_mouse(page, 0)
+    # The server's answers, in order: a refusal, a lost connection, a server error, then the real app.
+    replies = ["refuse", "abort", "fail"]
+    seen: list[str] = []
+
+    def flaky(route) -> None:
+        reply = replies.pop(0) if replies else "pass"
+        seen.append(reply)
+        if reply == "refuse":
+            route.fulfill(
+                status=409, content_type="application/json", body='{"error": "stored answers differ"}'
+            )
+        elif reply == "abort":
+            route.abort("connectionreset")
+        elif reply == "fail":
+            route.fulfill(status=503, body="unavailable")
+        else:
+            route.continue_()
+
+    page.route(f"{live_server.url}{config['submit_url']}", flaky)
+    page.click("#submit")
+    wait_for_status(page, "stored answers differ")
+    assert radios_state(page) == [63, 0], "a refused submission must leave the answers editable"
+    with page.expect_navigation(timeout=20_000):
+        page.click("#submit")
+        wait_for_status(page, config["text"]["save_failed_retrying"])
+        assert radios_state(page) == [63, 63], "answers must stay locked while they are being saved"
+        assert len(page.query_selector_all("fieldset.rating input:checked")) == 9, (
+            "the answers left the screen"
+        )
+    assert page.url.endswith("/p/trial/1")
+    assert seen == ["refuse", "abort", "fail", "pass"]
+    pid = participant_id(context, live_server.app)
+    context.close()
+    out = tmp_path / "ratings.csv"
+    with live_server.app.app_context():
+        assert live_server.app.test_cli_runner().invoke(args=["export", str(out)]).exit_code == 0
+    rows = [r for r in csv.DictReader(out.open(newline="")) if r["participant_id"] == pid]
+    assert sorted((r["position"], r["question"], int(r["rating"])) for r in rows) == sorted(
+        (p, q, expected_rating(0, p, q)) for p in POSITIONS for q in QUESTIONS
+    )
+    assert {r["trial_index"] for r in rows} == {"0"}
+
+
+def transfer_sizes(page, urls: list[str]) -> list[int]:
+    """Resource Timing's bytes over the network per fetch of `urls` (0 for a response from the HTTP cache)."""
+    return page.evaluate(
+        """(urls) => urls.flatMap((url) => performance.getEntriesByName(new URL(url, location.href).href)
+          .filter((entry) => entry.responseEnd > 0).map((entry) => entry.transferSize))""",
+        urls,
+    )
+
+
+def test_next_trials_files_are_prefetched_into_the_cache(browser, live_server) -> None:
+    context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT)
+    page = start_participant(context, live_server.url)
+    config = json.loads(page.text_content("#trial-config"))
+    upcoming = [config["prefetch"]["audio_url"], *config["prefetch"]["motion_urls"]]
+    page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)
+    page.click("#play")
+    played_to_end(page)
+    # Fetched while this trial plays, before anything asks for them.
+    assert len(transfer_sizes(page, upcoming)) == 4
+    answer_with_mouse(page, 0)
+    with page.expect_navigation():
+        page.click("#submit")
+    assert page.url.endswith("/p/trial/1")
+    following = json.loads(page.text_content("#trial-config"))
+    assert [following["audio_url"], *following["motion_urls"]] == upcoming
+    page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)
+    sizes = transfer_sizes(page, upcoming)
+    context.close()
+    assert sizes == [0, 0, 0, 0], (
+        f"transfer sizes {sizes}: the next trial's files were fetched again, not taken from the HTTP cache (a"
+        " session cookie re-issued on every response, with Vary: Cookie, makes every prefetch a miss)"
+    )
+
+
+def test_a_broken_motion_file_is_reported_and_logged(browser, live_server) -> None:
+    context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT)
+    page = start_participant(context, live_server.url)
+    config = json.loads(page.text_content("#trial-config"))
+    ragged = _tiny_bvh(rows=["0 90 0 0 0 0 0 0 0", "0 90 0 0 0 0 45 0"])
+    # The centre file arrives with its last frame one value short (a truncated download, a bad export).
+    page.route(f"{live_server.url}{config['motion_urls'][1]}", lambda route: route.fulfill(body=ragged))
+    with page.expect_response(f"{live_server.url}{config['events_url']}") as logged:
+        page.reload()
+    assert logged.value.status == 204
+    page.wait_for_function("document.getElementById('status').textContent.includes('centre motion:20')")
+    assert "frame 1 has 8 values, the header declares 9 channels" in page.text_content("#status")
+    assert page.is_disabled("#play")
+    assert radios_state(page) == [63, 63]
+    pid = participant_id(context, live_server.app)
+    context.close()
+    assert logged_events(live_server.app, pid)[0][0] == "load_error"

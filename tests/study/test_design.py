@@ -1,5 +1,5 @@
-"""Counterbalancing verified by counting, not by trusting the construction: the pure design functions, the lists
-the app really allocates to 60 simulated participants, and balance under concurrent starts.
+"""Counterbalancing verified by counting, not by trusting the construction: the pure design functions, the
+lists the app really allocates to 60 simulated participants, and balance under concurrent starts.
 """
 
 from __future__ import annotations
@@ -94,8 +94,8 @@ def test_sixty_simulated_participants_are_balanced_by_count(app):
         }
         # the stored order is the seed's shuffle, and each utterance appears once
         assert [u for _, (u, _) in sorted(trials.items())] == p["order"] == trial_order(p["seed"], N_TRIALS)
-    # allocated least-filled first: participants 6k..6k+5 form a block with one of each list, and every block of 6
-    # sees each utterance in each of the 6 arrangements exactly once
+    # allocated least-filled first: participants 6k..6k+5 form a block with one of each list, and every block
+    # of 6 sees each utterance in each of the 6 arrangements exactly once
     with app.app_context():
         started = get_session().scalars(select(Participant.public_id).order_by(Participant.id)).all()
     for block in range(10):

@@ -1,5 +1,6 @@
-"""The export contract of docs/export.md pinned: exact columns in order, 135 rows per complete participant, the
-`ratings_export` view, and the CLI commands (init-db, load-stimuli, export, set-researcher-password) via `runner`.
+"""The export contract of docs/export.md pinned: exact columns in order, 135 rows per complete participant,
+the `ratings_export` view, and the CLI commands (init-db, load-stimuli, export, set-researcher-password) via
+`runner`.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from datetime import datetime
 
 from conftest import write_stimulus_folder
 from sqlalchemy import select, text
-from studyflow import Walker
+from studyflow import Walker, answers
 
 from study.db import get_session, study_db
 from study.export import EXPORT_COLUMNS
@@ -39,8 +40,7 @@ def test_export_csv_holds_135_rows_per_complete_participant(app, runner, tmp_pat
     partial = Walker(app)
     partial.start()
     partial.pass_sound_check()
-    assert partial.submit(0, {"answers": {p: {q: 2 for q in ("Q1", "Q2", "Q3")} for p in ("left", "centre", "right")},
-                              "response_time_ms": 3}).status_code == 200  # fmt: skip
+    assert partial.submit(0, {"answers": answers(2), "response_time_ms": 3}).status_code == 200
     out = tmp_path / "ratings.csv"
     result = runner.invoke(args=["export", str(out)])
     assert result.exit_code == 0, result.output
@@ -51,7 +51,9 @@ def test_export_csv_holds_135_rows_per_complete_participant(app, runner, tmp_pat
         rows = list(reader)
     per_participant = Counter(r["participant_id"] for r in rows)
     complete_ids = {w.public_id() for w in done}
-    assert {pid: n for pid, n in per_participant.items() if pid in complete_ids} == {pid: 135 for pid in complete_ids}
+    assert {pid: n for pid, n in per_participant.items() if pid in complete_ids} == {
+        pid: 135 for pid in complete_ids
+    }
     assert per_participant[partial.public_id()] == 9
     for r in rows:
         assert r["position"] in {"left", "centre", "right"}
@@ -138,5 +140,7 @@ def test_definition_from_environment_is_validated(tmp_path, stimuli_dir, monkeyp
     runner = app.test_cli_runner()
     runner.invoke(args=["init-db"])
     result = runner.invoke(args=["load-stimuli", str(stimuli_dir / "manifest.json")])
-    assert result.exit_code != 0 and f"{path}: design: must be one of ['A', 'B', 'C'], got 'Z'" in result.output
+    assert (
+        result.exit_code != 0 and f"{path}: design: must be one of ['A', 'B', 'C'], got 'Z'" in result.output
+    )
     app.extensions["study_db"].engine.dispose()

@@ -34,7 +34,10 @@ def _edit(folder: Path, change) -> Path:
 
 
 BREAKS = {
-    "schema version": (lambda d: d.update(schema_version=2), "schema_version: this app reads version 1, got 2"),
+    "schema version": (
+        lambda d: d.update(schema_version=2),
+        "schema_version: this app reads version 1, got 2",
+    ),
     "missing study id": (lambda d: d.pop("study_id"), "study_id: is missing"),
     "fps not a number": (lambda d: d.update(fps="60"), "fps: expected int or float, got str '60'"),
     "unknown condition": (
@@ -42,13 +45,25 @@ BREAKS = {
         "stimuli[0].condition: 'baseline' is not one of",
     ),
     "bad sha256": (lambda d: d["stimuli"][4].update(sha256="a" * 64), "stimuli[4].sha256: motion/"),
-    "short sha256": (lambda d: d["utterances"][1]["audio"].update(sha256="abc"), "utterances[1].audio.sha256"),
-    "path escapes": (lambda d: d["stimuli"][0].update(path="../../etc/passwd"), "stimuli[0].path: must be a relative"),
+    "short sha256": (
+        lambda d: d["utterances"][1]["audio"].update(sha256="abc"),
+        "utterances[1].audio.sha256",
+    ),
+    "path escapes": (
+        lambda d: d["stimuli"][0].update(path="../../etc/passwd"),
+        "stimuli[0].path: must be a relative",
+    ),
     "missing file": (lambda d: d["stimuli"][2].update(path="motion/none.bvh"), "stimuli[2].path: file"),
     "donor is itself": (lambda d: d["stimuli"][2].update(donor="utt_0000"), "stimuli[2].donor: a mismatched"),
-    "donor on original": (lambda d: d["stimuli"][0].update(donor="utt_0003"), "stimuli[0].donor: only mismatched"),
+    "donor on original": (
+        lambda d: d["stimuli"][0].update(donor="utt_0003"),
+        "stimuli[0].donor: only mismatched",
+    ),
     "duration off": (lambda d: d["stimuli"][0].update(duration_s=9.0), "stimuli[0].duration_s: is 9.0"),
-    "too few utterances": (lambda d: d["utterances"].pop(), "utterances: the study definition has n_trials = 15"),
+    "too few utterances": (
+        lambda d: d["utterances"].pop(),
+        "utterances: the study definition has n_trials = 15",
+    ),
     "stimulus missing": (lambda d: d["stimuli"].pop(1), "stimuli: no stimulus for ['utt_0000/predicted']"),
     "n_frames a bool": (lambda d: d["stimuli"][0].update(n_frames=True), "stimuli[0].n_frames: expected int"),
 }
@@ -83,7 +98,9 @@ def test_loading_the_same_manifest_again_changes_nothing(app, stimuli_dir):
 def test_another_study_needs_replace_and_keeps_the_old_one(app, tmp_path):
     other = write_stimulus_folder(tmp_path / "other", study_id="second")
     with app.app_context():
-        with pytest.raises(ManifestError, match="the database runs study 'fixture'; refusing to load 'second'"):
+        with pytest.raises(
+            ManifestError, match="the database runs study 'fixture'; refusing to load 'second'"
+        ):
             load_stimuli(other)
         assert "loaded study 'second'" in load_stimuli(other, replace=True)
         s = get_session()

@@ -1,5 +1,6 @@
-"""The participant routes through Flask's test client, on SQLite and PostgreSQL: the whole flow, every bad input
-refused with a clear 4xx and the database unchanged, idempotent saving, resuming, expiry and media ownership.
+"""The participant routes through Flask's test client, on SQLite and PostgreSQL: the whole flow, every bad
+input refused with a clear 4xx and the database unchanged, idempotent saving, resuming, expiry and media
+ownership.
 """
 
 from __future__ import annotations
@@ -93,7 +94,10 @@ BAD_BODIES = {
     "rating null": _with("left", "Q2", None),
     "missing question": {"answers": answers(4) | {"left": {"Q1": 4, "Q2": 4}}, "response_time_ms": 1000},
     "extra question": _with("left", "Q4", 4),
-    "missing position": {"answers": {"left": answers(4)["left"], "centre": answers(4)["centre"]}, "response_time_ms": 1},
+    "missing position": {
+        "answers": {"left": answers(4)["left"], "centre": answers(4)["centre"]},
+        "response_time_ms": 1,
+    },
     "extra position": {"answers": answers(4) | {"top": {"Q1": 4, "Q2": 4, "Q3": 4}}, "response_time_ms": 1},
     "extra top-level key": {"answers": answers(4), "response_time_ms": 1, "condition": "original"},
     "missing response time": {"answers": answers(4)},
@@ -164,7 +168,9 @@ def test_another_participants_trial_and_files_are_out_of_reach(app):
     with app.app_context():
         s = get_session()
         alice_trial = s.scalars(
-            select(Trial).join(Participant).where(Participant.public_id == alice.public_id(), Trial.trial_index == 0)
+            select(Trial)
+            .join(Participant)
+            .where(Participant.public_id == alice.public_id(), Trial.trial_index == 0)
         ).one()
         assert alice_trial.submitted_at is None
 
@@ -282,9 +288,13 @@ def test_prolific_id_takes_part_once_and_resumes_its_own_session(app):
 def test_events_are_logged_with_header_or_body_token(app):
     w = _at_first_trial(app)
     config = w.open_trial(0)
-    events = [{"type": "play", "t_client_ms": 12.5, "audio_time_s": 0.0}, {"type": "ended", "t_client_ms": 2900.0,
-                                                                            "audio_time_s": 2.0}]  # fmt: skip
-    r = w.client.post(config["events_url"], json={"events": events}, headers={"X-CSRFToken": config["csrf_token"]})
+    events = [
+        {"type": "play", "t_client_ms": 12.5, "audio_time_s": 0.0},
+        {"type": "ended", "t_client_ms": 2900.0, "audio_time_s": 2.0},
+    ]
+    r = w.client.post(
+        config["events_url"], json={"events": events}, headers={"X-CSRFToken": config["csrf_token"]}
+    )
     assert r.status_code == 204
     beacon = w.client.post(
         config["events_url"],
@@ -364,3 +374,36 @@ def test_pages_follow_the_browser_language(app):
     assert '<html lang="ja">' in fr.text  # the definition's default_language
     missing = client.get("/p/nothing-here", headers={"Accept-Language": "en"})
     assert missing.status_code == 404 and "does not exist" in missing.text
+
+
+def test_oversized_body_and_markup_in_url_parameters_are_harmless(app):
+    w = _at_first_trial(app)
+    before = row_counts(app)
+    huge = {"answers": answers(4), "response_time_ms": 1, "pad": "x" * 100_000}
+    r = w.submit(0, huge)
+    assert r.status_code == 413
+    assert row_counts(app) == before
+    page = app.test_client().get("/", query_string={"PROLIFIC_PID": '"><script>alert(1)</script>'})
+    assert page.status_code == 200
+    assert "<script>alert(1)</script>" not in page.text and "&lt;script&gt;" in page.text
+
+
+def test_database_failure_on_save_is_a_503_to_retry_and_stores_nothing(app, monkeypatch):
+    from sqlalchemy.exc import OperationalError
+
+    import study.participant as participant
+
+    w = _at_first_trial(app)
+    before = row_counts(app)
+    real = participant.write_transaction
+
+    def failing():
+        raise OperationalError("INSERT INTO ratings", {}, Exception("database or disk is full"))
+
+    monkeypatch.setattr(participant, "write_transaction", failing)
+    r = w.submit(0, {"answers": answers(5), "response_time_ms": 10})
+    assert r.status_code == 503 and r.headers["Retry-After"] == "5"
+    assert r.json["error"] and "disk" not in r.text and "INSERT" not in r.text
+    assert row_counts(app) == before
+    monkeypatch.setattr(participant, "write_transaction", real)
+    assert w.submit(0, {"answers": answers(5), "response_time_ms": 10}).json["status"] == "saved"

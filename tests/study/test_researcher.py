@@ -1,5 +1,5 @@
-"""The researcher's side: refused without or with a wrong credential, then progress, exclusions, previews of any
-trial with the conditions shown, and the export download.
+"""The researcher's side: refused without or with a wrong credential, then progress, exclusions, previews of
+any trial with the conditions shown, and the export download.
 """
 
 from __future__ import annotations
@@ -18,7 +18,12 @@ def _basic(user: str, password: str) -> dict[str, str]:
 
 
 AUTH = _basic(*RESEARCHER)
-PAGES = ["/researcher/", "/researcher/export.csv", "/researcher/preview/utt_0000/0", "/researcher/media/audio/1"]
+PAGES = [
+    "/researcher/",
+    "/researcher/export.csv",
+    "/researcher/preview/utt_0000/0",
+    "/researcher/media/audio/1",
+]
 
 
 @pytest.mark.parametrize("url", PAGES)

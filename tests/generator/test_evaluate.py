@@ -1,0 +1,123 @@
+"""`evaluate`: one row per system on the demo corpus's held-out utterances, and its CSV / Markdown output."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+# the session fixture of the demo corpus and its tiny checkpoint, shared with the stimulus tests
+from test_stimuli import demo_run  # noqa: F401
+
+from generator import evaluate as ev
+
+EXPECTED_COLUMNS = [
+    "system", "kind", "euler_mse_deg2", "geodesic_deg", "ape", "jerk", "jerk_true", "acceleration",
+    "acceleration_true", "speed_hellinger", "beat_consistency", "beat_consistency_true",
+]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def table(demo_run) -> pd.DataFrame:  # noqa: F811
+    corpus, checkpoint = demo_run
+    return ev.evaluate([checkpoint], corpus, progress=False)
+
+
+def test_one_row_per_system_with_the_documented_columns(table, demo_run):  # noqa: F811
+    assert list(table.columns) == EXPECTED_COLUMNS
+    run_name = demo_run[1].parent.name
+    assert list(table["system"]) == [run_name, "mismatched", "mean_pose", "ground_truth"]
+    assert list(table["kind"]) == ["checkpoint", "control", "baseline", "reference"]
+
+
+def test_ground_truth_row_has_its_own_values_and_no_comparisons(table):
+    gt = table.set_index("system").loc["ground_truth"]
+    for column in ("euler_mse_deg2", "geodesic_deg", "ape", "speed_hellinger"):
+        assert math.isnan(gt[column])
+    assert gt["jerk"] == pytest.approx(gt["jerk_true"])
+    assert gt["acceleration"] == pytest.approx(gt["acceleration_true"])
+    assert gt["beat_consistency"] == pytest.approx(gt["beat_consistency_true"])
+    assert gt["jerk"] > 0 and 0 < gt["beat_consistency"] <= 1
+
+
+def test_reference_systems_behave_as_their_definitions_say(table):
+    rows = table.set_index("system")
+    mean, mismatched, gt = rows.loc["mean_pose"], rows.loc["mismatched"], rows.loc["ground_truth"]
+    # a pose held still has no jerk, no acceleration and no speed minima, so no beat is ever near an onset
+    assert mean["jerk"] == 0 and mean["acceleration"] == 0 and mean["beat_consistency"] == 0
+    # all its speeds fall in the first bin: far from the recorded speed distribution, which the donors share
+    assert mean["speed_hellinger"] > 0.5
+    assert mismatched["speed_hellinger"] < mean["speed_hellinger"]
+    # the mismatched and mean-pose rows cover the recorded frames : their *_true columns are the truth's
+    for row in (mean, mismatched):
+        assert row["jerk_true"] == pytest.approx(gt["jerk"])
+        assert row["acceleration_true"] == pytest.approx(gt["acceleration"])
+    for column in ("euler_mse_deg2", "geodesic_deg", "ape"):
+        assert mismatched[column] > 0 and mean[column] > 0
+    assert 0 < mismatched["geodesic_deg"] <= 180
+
+
+def test_cli_writes_csv_markdown_and_config(table, demo_run, tmp_path, capsys, monkeypatch):  # noqa: F811
+    from generator.__main__ import main
+
+    corpus, checkpoint = demo_run
+    asked = {}
+
+    def evaluate(checkpoints, dataset_dir, *, cfg):  # the module's table, computed once above
+        asked.update(checkpoints=checkpoints, dataset_dir=dataset_dir, cfg=cfg)
+        return table
+
+    monkeypatch.setattr(ev, "evaluate", evaluate)
+    out = tmp_path / "eval"
+    assert main(["evaluate", str(checkpoint), "--dataset", str(corpus), "--out", str(out)]) == 0
+    written = pd.read_csv(out / "metrics.csv")
+    assert list(written.columns) == EXPECTED_COLUMNS and len(written) == 4
+    markdown = (out / "metrics.md").read_text()
+    assert markdown.splitlines()[2] == "| " + " | ".join(EXPECTED_COLUMNS) + " |"
+    assert "| ground_truth | reference |  |  |  |" in markdown
+    assert "speed_hellinger: 50 equal bins" in markdown
+    assert asked == {"checkpoints": [checkpoint], "dataset_dir": corpus, "cfg": ev.EvalConfig()}
+    assert json.loads((out / "evaluate.json").read_text())["config"]["speed_bins"] == 50
+    assert "mean_pose" in capsys.readouterr().out
+
+
+def test_cli_reports_a_missing_checkpoint(demo_run, tmp_path, capsys):  # noqa: F811
+    from generator.__main__ import main
+
+    corpus, _ = demo_run
+    missing = tmp_path / "nope" / "best.pt"
+    assert main(["evaluate", str(missing), "--dataset", str(corpus), "--out", str(tmp_path / "o")]) == 1
+    assert f"{missing}: no such checkpoint" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_markdown_table_formats_numbers_and_blanks():
+    frame = pd.DataFrame({"system": ["a", "b"], "kind": ["x", "y"], "v": [1.23456, np.nan]})
+    text = ev.to_markdown(frame, title="T", notes=["n1"])
+    assert text.splitlines() == ["# T", "", "| system | kind | v |", "|---|---|---:|", "| a | x | 1.235 |",
+                                 "| b | y |  |", "", "- n1"]  # fmt: skip
+
+
+def test_config_validation():
+    with pytest.raises(ev.EvaluateError, match="postprocess"):
+        ev.EvalConfig(postprocess="blur")
+    with pytest.raises(ev.EvaluateError, match="speed_bins"):
+        ev.EvalConfig(speed_bins=1)
+
+
+def test_audio_onsets_find_clicks():
+    sr = 16000
+    audio = np.random.default_rng(0).normal(scale=1e-4, size=2 * sr).astype(np.float32)
+    for t in (0.5, 1.0, 1.5):
+        audio[int(t * sr) : int(t * sr) + 80] += 0.8  # 5 ms bursts
+    onsets = ev.audio_onset_times_s(audio, sr=sr)
+    assert len(onsets) == 3
+    np.testing.assert_allclose(onsets, [0.5, 1.0, 1.5], atol=0.04)
+
+
+def test_system_names_come_from_run_folders(tmp_path):
+    paths = [tmp_path / "bilstm" / "best.pt", tmp_path / "rnn" / "best.pt", tmp_path / "rnn" / "last.pt"]
+    assert ev._system_names(paths) == ["bilstm", "rnn/best", "rnn/last"]

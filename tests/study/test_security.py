@@ -1,0 +1,379 @@
+"""Security of the study app on SQLite and PostgreSQL: the researcher side refuses missing or wrong
+credentials (compared in constant time), participant ids and media tokens cannot be guessed or borrowed, URL
+parameters are escaped, oversized and malformed bodies are refused, no path leaves the stimulus or three.js
+folders.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import re
+
+import pytest
+from flask import Flask
+from flask.sessions import SecureCookieSessionInterface
+from sqlalchemy import select, update
+from studyflow import Walker, answers, row_counts
+
+import study.auth
+from study.auth import set_researcher_password
+from study.db import get_session, write_transaction
+from study.models import Participant, Stimulus, Trial, TrialSlot
+
+RESEARCHER = ("researcher", "fixture-only-password")  # tests/study/conftest.py stores this credential
+XSS = '<script>alert("x")</script>"><img src=x onerror=alert(1)>'
+
+
+def basic(user: str, password: str) -> dict[str, str]:
+    token = base64.b64encode(f"{user}:{password}".encode()).decode()
+    return {"Authorization": f"Basic {token}"}
+
+
+def researcher_urls(app) -> list[tuple[str, str]]:
+    """(method, url) of every researcher route, with placeholder arguments."""
+    out = []
+    for rule in app.url_map.iter_rules():
+        if not rule.rule.startswith("/researcher"):
+            continue
+        url = re.sub(r"<int:[^>]+>", "1", rule.rule)
+        url = re.sub(r"<(?:[^:>]+:)?[^>]+>", "x", url)
+        out += [(m, url) for m in sorted(rule.methods - {"HEAD", "OPTIONS"})]
+    return out
+
+
+def test_every_researcher_route_refuses_a_missing_or_wrong_credential(app):
+    client = app.test_client()
+    urls = researcher_urls(app)
+    assert ("GET", "/researcher/") in urls and ("GET", "/researcher/export.csv") in urls
+    # a valid CSRF token of this browser, so that POSTs get past the CSRF check to the credential check
+    entry = client.get("/")
+    token = re.search(r'name="csrf_token"[^>]*value="([^"]+)"', entry.text).group(1)
+    wrong = {
+        "none": {},
+        "wrong password": basic(RESEARCHER[0], "not-the-password"),
+        "wrong user": basic("admin", RESEARCHER[1]),
+        "empty": basic("", ""),
+        "not basic": {"Authorization": f"Bearer {RESEARCHER[1]}"},
+        "garbage": {"Authorization": "Basic !!!notbase64"},
+    }
+    for method, url in urls:
+        for name, headers in wrong.items():
+            r = client.open(url, method=method, headers=headers | {"X-CSRFToken": token}, json={})
+            assert r.status_code == 401, (method, url, name, r.status_code)
+            assert r.headers["WWW-Authenticate"].startswith("Basic"), (method, url, name)
+            assert "participant" not in r.text.lower(), (method, url, name)
+            if method == "POST":
+                # without the token the CSRF check refuses it first; either way nothing gets through
+                r = client.open(url, method=method, headers=headers, json={})
+                assert r.status_code in (400, 401), (method, url, name, r.status_code)
+    ok = client.get("/researcher/", headers=basic(*RESEARCHER))
+    assert ok.status_code == 200
+    export = client.get("/researcher/export.csv", headers=basic(*RESEARCHER))
+    assert export.status_code == 200 and export.text.startswith("participant_id,")
+
+
+def test_credentials_are_compared_in_constant_time(app, monkeypatch):
+    """Every check goes through hmac.compare_digest or werkzeug's check_password_hash, unknown users too."""
+    calls: list[str] = []  # compare_digest also counts the cookie signature checks that come after
+    real_compare, real_check = study.auth.hmac.compare_digest, study.auth.check_password_hash
+
+    def compare_spy(a, b):
+        calls.append("compare_digest")
+        return real_compare(a, b)
+
+    def check_spy(stored, password):
+        calls.append("check_password_hash")
+        return real_check(stored, password)
+
+    monkeypatch.setattr(study.auth.hmac, "compare_digest", compare_spy)
+    monkeypatch.setattr(study.auth, "check_password_hash", check_spy)
+    client = app.test_client()
+    # a stored credential: the salted hash is checked for a known user, and a dummy hash for an unknown one
+    env_password = app.config["RESEARCHER_PASSWORD"]
+    app.config["RESEARCHER_PASSWORD"] = None
+    with app.app_context():
+        set_researcher_password("lab", "a-stored-password-123")
+    for user, password in (("lab", "wrong-password-1"), ("nobody", "a-stored-password-123")):
+        calls.clear()
+        assert client.get("/researcher/", headers=basic(user, password)).status_code == 401
+        assert calls[0] == "check_password_hash", (user, calls)
+    calls.clear()
+    assert client.get("/researcher/", headers=basic("lab", "a-stored-password-123")).status_code == 200
+    assert calls[0] == "check_password_hash"
+    # the environment's password: user and password both go through compare_digest, even for a wrong user
+    app.config["RESEARCHER_PASSWORD"] = env_password
+    for user, password in ((RESEARCHER[0], env_password[:-1] + "?"), ("someone", env_password)):
+        calls.clear()
+        assert client.get("/researcher/", headers=basic(user, password)).status_code == 401
+        assert calls[:2] == ["compare_digest", "compare_digest"], (user, calls)
+    calls.clear()
+    assert client.get("/researcher/", headers=basic(*RESEARCHER)).status_code == 200
+    assert calls[:2] == ["compare_digest", "compare_digest"]
+
+
+def _cookie(client, name: str = "study_session") -> str:
+    cookie = client.get_cookie(name)
+    assert cookie is not None, f"no {name} cookie"
+    return cookie.value
+
+
+def test_participant_ids_are_random_and_the_cookie_holds_only_the_id(app):
+    walkers = [Walker(app) for _ in range(12)]
+    for w in walkers:
+        w.start()
+    ids = [w.public_id() for w in walkers]
+    assert len(set(ids)) == len(ids)
+    for public_id in ids:
+        assert re.fullmatch(r"[A-Za-z0-9_-]{22,}", public_id), public_id  # >= 128 random bits, url-safe
+    # nothing sequential: no two ids share a long prefix, and the database keys are not in them
+    assert max(len(_common_prefix(a, b)) for a in ids for b in ids if a != b) < 8
+    with app.app_context():
+        pks = get_session().scalars(select(Participant.id)).all()
+    assert not any(public_id.isdigit() for public_id in ids) and len(pks) == len(ids)
+    serializer = SecureCookieSessionInterface().get_signing_serializer(app)
+    payload = serializer.loads(_cookie(walkers[0].client))
+    assert set(payload) <= {"participant", "csrf_token", "_permanent"}, payload
+    assert payload["participant"] == ids[0]
+
+
+def _common_prefix(a: str, b: str) -> str:
+    n = 0
+    while n < min(len(a), len(b)) and a[n] == b[n]:
+        n += 1
+    return a[:n]
+
+
+def test_a_forged_or_guessed_session_cannot_reach_another_participant(app):
+    victim = Walker(app)
+    victim.start()
+    victim.pass_sound_check()
+    victim_id = victim.public_id()
+    # a cookie naming the victim but signed with another key is ignored: no session
+    forger = app.test_client()
+    other = Flask("forger")
+    other.secret_key = "a-guessed-secret-key"
+    forged = SecureCookieSessionInterface().get_signing_serializer(other).dumps({"participant": victim_id})
+    forger.set_cookie("study_session", forged)
+    assert forger.get("/p/").status_code == 403
+    assert forger.get("/p/trial/0").status_code == 403
+    # an unsigned or tampered cookie is refused alike
+    raw = base64.urlsafe_b64encode(json.dumps({"participant": victim_id}).encode()).decode().rstrip("=")
+    for value in (raw, _cookie(victim.client)[:-2] + "xx", victim_id):
+        forger.set_cookie("study_session", value)
+        assert forger.get("/p/").status_code == 403, value
+    # a correctly signed cookie with a guessed id (as if the key leaked) names nobody
+    guess = SecureCookieSessionInterface().get_signing_serializer(app).dumps({"participant": "A" * 22})
+    forger.set_cookie("study_session", guess)
+    assert forger.get("/p/").status_code == 403
+
+
+def test_media_tokens_and_csrf_tokens_are_bound_to_their_session(app):
+    a, b = Walker(app), Walker(app)
+    for w in (a, b):
+        w.start()
+        w.pass_sound_check()
+    config_a = a.open_trial(0)
+    urls_a = [config_a["audio_url"], *config_a["motion_urls"]]
+    for url in urls_a:
+        assert a.client.get(url).status_code == 200
+        assert b.client.get(url).status_code == 404, url  # another participant's token
+        assert app.test_client().get(url).status_code == 403, url  # no session at all
+    assert a.client.get("/m/" + "A" * 24).status_code == 404
+    # B cannot save through A's CSRF token, and nothing is stored
+    before = row_counts(app)
+    body = {"answers": answers(4), "response_time_ms": 1000}
+    r = b.client.post("/p/trial/0", json=body, headers={"X-CSRFToken": config_a["csrf_token"]})
+    assert r.status_code == 400 and "error" in r.json
+    assert row_counts(app) == before
+    # A's own token works for A
+    ok = a.client.post("/p/trial/0", json=body, headers={"X-CSRFToken": config_a["csrf_token"]})
+    assert ok.status_code == 200 and ok.json["status"] == "saved"
+
+
+def test_url_parameters_are_escaped_in_every_page(app):
+    params = {"PROLIFIC_PID": XSS, "STUDY_ID": XSS, "SESSION_ID": XSS}
+    client = app.test_client()
+    entry = client.get("/", query_string=params)
+    assert entry.status_code == 200
+    assert "<script>alert" not in entry.text and "onerror=alert(1)>" not in entry.text
+    assert html.escape(XSS, quote=True) in entry.text or "&lt;script&gt;" in entry.text
+    w = Walker(app, **params)
+    w.start()
+    # the same id from another SESSION_ID gets the "already took part" page: escaped too
+    again = app.test_client().get("/", query_string=params | {"SESSION_ID": XSS + "2"})
+    assert again.status_code == 409 and "<script>alert" not in again.text
+    # the recruitment id is stored verbatim, never rendered raw on the researcher side
+    dashboard = client.get("/researcher/", headers=basic(*RESEARCHER), query_string={"lang": XSS})
+    assert dashboard.status_code == 200 and "<script>alert" not in dashboard.text
+    for path in ("/p/", "/nowhere", "/p/trial/0"):
+        page = client.get(path, query_string={"x": XSS})
+        assert "<script>alert" not in page.text, path
+
+
+def test_control_characters_in_ids_get_a_4xx(app):
+    """A NUL byte cannot be stored in PostgreSQL text: it is bad input (4xx), never a crashed query."""
+    client = app.test_client()
+    for params in ({"PROLIFIC_PID": "abc\x00def"}, {"SESSION_ID": "\x00"}, {"STUDY_ID": "a\x00"}):
+        r = client.get("/", query_string=params)
+        assert 400 <= r.status_code < 500, (params, r.status_code)
+    w = Walker(app)
+    w.start()
+    for path in ("/m/%00", "/m/abc%00def", "/p/check/AC1%00"):
+        r = w.client.get(path)
+        assert r.status_code in (302, 400, 404), (path, r.status_code)
+
+
+def test_oversized_bodies_are_refused_and_nothing_is_stored(app):
+    w = Walker(app)
+    w.start()
+    w.pass_sound_check()
+    config = w.open_trial(0)
+    before = row_counts(app)
+    limit = app.config["MAX_CONTENT_LENGTH"]
+    padding = {"answers": answers(4), "response_time_ms": 1000, "pad": "x" * (limit + 1)}
+    r = w.client.post(config["submit_url"], json=padding, headers={"X-CSRFToken": config["csrf_token"]})
+    assert r.status_code == 413 and "error" in r.json
+    events = {"events": [{"type": "play", "t_client_ms": 1.0, "audio_time_s": 0.0}] * 5000}
+    r = w.client.post(config["events_url"], json=events, headers={"X-CSRFToken": config["csrf_token"]})
+    assert r.status_code == 413
+    r = w.client.post("/consent", data={"consent": "yes", "PROLIFIC_PID": "x" * (limit + 1)})
+    assert r.status_code == 413
+    assert row_counts(app) == before
+
+
+MALFORMED = {
+    "truncated json": b'{"answers": {"left": {"Q1": 4',
+    "not json": b"answers=4",
+    "null": b"null",
+    "list": b"[]",
+    "string": b'"answers"',
+    "nan rating": b'{"answers": {"left": {"Q1": NaN}}, "response_time_ms": 1}',
+    "infinite time": b'{"answers": {}, "response_time_ms": Infinity}',
+    "invalid utf-8": b'{"answers": "\xff\xfe"}',
+    "deep nesting": b"[" * 20000 + b"]" * 20000,
+    "huge number": b'{"answers": {}, "response_time_ms": 1' + b"0" * 5000 + b"}",
+}
+
+
+def test_malformed_bodies_get_a_4xx_and_store_nothing(app):
+    w = Walker(app)
+    w.start()
+    w.pass_sound_check()
+    config = w.open_trial(0)
+    before = row_counts(app)
+    for name, body in MALFORMED.items():
+        for url in (config["submit_url"], config["events_url"]):
+            r = w.client.post(
+                url,
+                data=body,
+                headers={"X-CSRFToken": config["csrf_token"], "Content-Type": "application/json"},
+            )
+            assert 400 <= r.status_code < 500, (name, url, r.status_code, r.text[:200])
+            assert "Traceback" not in r.text, (name, url)
+    assert row_counts(app) == before
+
+
+TRAVERSALS = (
+    "/m/../../etc/passwd",
+    "/m/..%2f..%2fetc%2fpasswd",
+    "/m/%2e%2e/%2e%2e/etc/passwd",
+    "/m/%252e%252e%252fetc%252fpasswd",
+    "/m/..\\..\\etc\\passwd",
+    "/vendor/three/../../pyproject.toml",
+    "/vendor/three/..%2f..%2fpyproject.toml",
+    "/vendor/three/%2e%2e/%2e%2e/pyproject.toml",
+    "/vendor/three/%2e%2e%2f%2e%2e%2fpyproject.toml",
+    "/vendor/three//etc/passwd",
+    "/vendor/three/..\\..\\pyproject.toml",
+    "/vendor/three/build/../../../../study/__init__.py",
+    "/static/../pyproject.toml",
+    "/static/%2e%2e/pyproject.toml",
+)
+
+
+def test_no_url_escapes_the_stimulus_or_vendor_folders(app):
+    w = Walker(app)
+    w.start()  # with a session, so that /m/ reaches the token lookup
+    for path in TRAVERSALS:
+        r = w.client.get(path, follow_redirects=True)  # a doubled slash is first redirected to a single one
+        assert r.status_code in (400, 404), (path, r.status_code)
+        assert "root:" not in r.text and "[project]" not in r.text and "create_app" not in r.text, path
+
+
+def test_a_stored_path_outside_the_stimulus_folder_is_not_served(app, tmp_path):
+    """Defence in depth: even a database row pointing outside the folder gets a 404, not the file."""
+    w = Walker(app)
+    w.start()
+    w.pass_sound_check()
+    config = w.open_trial(0)
+    token = config["motion_urls"][0].rsplit("/", 1)[1]
+    with app.app_context():
+        stimulus_pk = get_session().scalar(
+            select(TrialSlot.stimulus_pk).where(TrialSlot.media_token == token)
+        )
+    for bad in ("../../../../../../etc/passwd", "/etc/passwd", "motion/../../manifest.json/../../x"):
+        with app.app_context(), write_transaction() as session:
+            session.execute(update(Stimulus).where(Stimulus.id == stimulus_pk).values(path=bad))
+        r = w.client.get(config["motion_urls"][0])
+        assert r.status_code == 404, (bad, r.status_code)
+        assert "root:" not in r.text
+
+
+def test_submissions_touch_only_the_sessions_own_trials(app):
+    """The trial index is the only client-chosen number: another participant's trials stay unreachable."""
+    a, b = Walker(app), Walker(app)
+    for w in (a, b):
+        w.start()
+        w.pass_sound_check()
+    body = {"answers": answers(6), "response_time_ms": 900}
+    config_b = b.open_trial(0)
+    before = row_counts(app)
+    for index in (-1, 15, 10**6):
+        r = b.client.post(f"/p/trial/{index}", json=body, headers={"X-CSRFToken": config_b["csrf_token"]})
+        assert r.status_code in (404, 409), (index, r.status_code)
+    assert row_counts(app) == before
+    assert b.submit(0, body).status_code == 200
+    with app.app_context():
+        s = get_session()
+        a_pk = s.scalar(select(Participant.id).where(Participant.public_id == a.public_id()))
+        assert (
+            s.scalar(select(Trial.submitted_at).where(Trial.participant_pk == a_pk, Trial.trial_index == 0))
+            is None
+        )
+
+
+def test_production_config_sets_secure_cookies_and_headers(monkeypatch, tmp_path, stimuli_dir):
+    """The app as gunicorn builds it (study.wsgi) marks its cookie Secure, HttpOnly and SameSite=Lax."""
+    from study import wsgi
+
+    monkeypatch.delenv("STUDY_SESSION_COOKIE_SECURE", raising=False)
+    monkeypatch.setenv("STUDY_DATABASE_URL", f"sqlite:///{tmp_path / 'prod.db'}")
+    monkeypatch.delenv("STUDY_SECRET_KEY", raising=False)
+    with pytest.raises(wsgi.WSGIConfigError, match="STUDY_SECRET_KEY"):
+        wsgi.build_app()
+    monkeypatch.setenv("STUDY_SECRET_KEY", "k" * 64)
+    app = wsgi.build_app()
+    assert not app.debug and not app.testing
+    with app.app_context():
+        from study.db import init_db
+        from study.manifest import load_stimuli
+
+        init_db()
+        load_stimuli(stimuli_dir / "manifest.json")
+    client = app.test_client()
+    page = client.get("/", base_url="https://study.example.org")
+    assert page.status_code == 200
+    assert page.headers["X-Content-Type-Options"] == "nosniff" and page.headers["X-Frame-Options"] == "DENY"
+    token = re.search(r'name="csrf_token"[^>]*value="([^"]+)"', page.text).group(1)
+    r = client.post(
+        "/consent",
+        base_url="https://study.example.org",
+        headers={"Referer": "https://study.example.org/"},
+        data={"csrf_token": token, "consent": "yes", "screen_width": 1280, "screen_height": 800},
+    )
+    assert r.status_code == 302, r.text
+    cookie = r.headers["Set-Cookie"]
+    assert "Secure" in cookie and "HttpOnly" in cookie and "SameSite=Lax" in cookie, cookie
+    app.extensions["study_db"].engine.dispose()
