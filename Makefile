@@ -61,10 +61,12 @@ serve: setup
 	HOST=$(HOST) PORT=$(PORT) bash scripts/serve.sh
 
 bench: setup
-	$(PY) bench/bvh.py
-	$(PY) bench/inference.py
-	$(PY) bench/train.py
-	$(PY) bench/analysis.py
+	@# -P: a bench script named like a package (bench/analysis.py) must not shadow it
+	$(PY) -P bench/bvh.py
+	$(PY) -P bench/inference.py
+	$(PY) -P bench/train.py
+	$(PY) -P bench/analysis.py
+	$(PY) -P bench/load.py
 
 clean:
 	rm -rf $(DEMO) .pytest_cache test-artifacts

@@ -1,0 +1,1 @@
+"""The perceptual study's statistics: ratings export (docs/export.md) in, report out (docs/analysis.md)."""

@@ -63,6 +63,7 @@ def ordinal_model(long: pd.DataFrame, *, maxiter: int = 2000) -> OrdinalResult:
     with warnings.catch_warnings():
         warnings.simplefilter("error", ConvergenceWarning)
         warnings.simplefilter("error", HessianInversionWarning)
+        # exp overflow on the optimiser's trial steps is harmless: the converged fit is checked below
         warnings.simplefilter("ignore", RuntimeWarning)
         try:
             fit = OrderedModel(endog, design.reset_index(drop=True), distr="logit").fit(

@@ -1,6 +1,7 @@
 """Inference cost of `generate`: seconds of compute per second of audio, paper preset, untrained weights.
 
-    python bench/inference.py [--seconds 60] [--long-minutes 10] [--device cpu] [--out bench/out/inference.json]
+    python bench/inference.py [--seconds 60] [--long-minutes 10] [--device cpu]
+                              [--out bench/out/inference.json]
 
 Each measurement runs in a fresh child process (interpreter start and imports excluded from the timing) on
 synthetic demo-corpus speech: features + network + decoding/post-processing + BVH writing, timed separately
@@ -38,10 +39,22 @@ def _measure(seconds: float, device: str, postprocess: str, repeats: int) -> dic
     speech, _ = synthesize(seconds, cfg=cfg, rng=np.random.default_rng(0))  # (n,) at 16 kHz
     with tempfile.TemporaryDirectory() as tmp:
         ckpt = Path(tmp) / "untrained.pt"
-        torch.save(untrained_checkpoint(preset, skeleton, seed=0), ckpt)
+        state = untrained_checkpoint(preset, skeleton, seed=0)
+        # z-score the input as a trained model would (raw MFCCs of ~-300 saturate the untrained gates)
+        features = audio_mod.mfcc(speech, preset.features)
+        state["normaliser"]["input_mean"] = torch.as_tensor(features.mean(axis=0))
+        state["normaliser"]["input_std"] = torch.as_tensor(features.std(axis=0))
+        torch.save(state, ckpt)
         gen = load_checkpoint(ckpt, device=device)
-        generate_motion(gen, speech[: 16000 * 2], sr=cfg.sr, postprocess=postprocess)  # warm-up (librosa, MKL)
-        stages: dict[str, list[float]] = {"features": [], "network": [], "generate_total": [], "write_bvh": []}
+        generate_motion(
+            gen, speech[: 16000 * 2], sr=cfg.sr, postprocess=postprocess
+        )  # warm-up (librosa, MKL)
+        stages: dict[str, list[float]] = {
+            "features": [],
+            "network": [],
+            "generate_total": [],
+            "write_bvh": [],
+        }
         for _ in range(repeats):
             t0 = time.perf_counter()
             features = audio_mod.mfcc(speech, preset.features)
@@ -72,8 +85,8 @@ def _measure(seconds: float, device: str, postprocess: str, repeats: int) -> dic
 
 
 def _child(seconds: float, device: str, postprocess: str, repeats: int) -> dict[str, float]:
-    cmd = [sys.executable, __file__, "--child", str(seconds), "--device", device, "--postprocess", postprocess,
-           "--repeats", str(repeats)]  # fmt: skip
+    cmd = [sys.executable, __file__, "--child", str(seconds), "--device", device]
+    cmd += ["--postprocess", postprocess, "--repeats", str(repeats)]
     done = subprocess.run(cmd, check=True, capture_output=True, text=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -94,15 +107,21 @@ def main() -> int:
     rows = [_child(args.seconds, args.device, args.postprocess, args.repeats)]
     if args.long_minutes > 0:
         rows.append(_child(60 * args.long_minutes, args.device, args.postprocess, 1))
-    print(f"{'audio':>8} {'features':>9} {'network':>8} {'generate':>9} {'bvh':>6} {'total':>7} {'s/s':>7} {'peak MB':>8}")
+    print(
+        f"{'audio':>8} {'features':>9} {'network':>8} {'generate':>9} {'bvh':>6} {'total':>7} {'s/s':>7}"
+        f" {'peak MB':>8}"
+    )
     for r in rows:
         print(
-            f"{r['audio_s']:7.0f}s {r['features_s']:8.3f}s {r['network_s']:7.3f}s {r['generate_total_s']:8.3f}s "
+            f"{r['audio_s']:7.0f}s {r['features_s']:8.3f}s {r['network_s']:7.3f}s "
+            f"{r['generate_total_s']:8.3f}s "
             f"{r['write_bvh_s']:5.2f}s {r['total_s']:6.2f}s {r['s_per_audio_s']:7.4f} {r['peak_rss_mb']:8.0f}"
         )
     verdict = "meets" if rows[0]["s_per_audio_s"] <= TARGET_S_PER_S else "misses"
-    print(f"{args.seconds:g} s of audio: {rows[0]['s_per_audio_s']:.4f} s per second, {verdict} the target "
-          f"{TARGET_S_PER_S} (generate = features + network + decoding + {args.postprocess} post-processing)")  # fmt: skip
+    print(
+        f"{args.seconds:g} s of audio: {rows[0]['s_per_audio_s']:.4f} s per second, {verdict} the target "
+        f"{TARGET_S_PER_S} (generate = features + network + decoding + {args.postprocess} post-processing)"
+    )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(rows, indent=2) + "\n")
     return 0

@@ -575,14 +575,17 @@ class SimParticipant:
 
 
 def latency_table(samples: list[tuple[str, int, float]]) -> dict[str, dict[str, float]]:
-    """Per route: answered requests (status < 500), failed attempts, and percentiles of the answered ones."""
+    """Per route: answered requests (status < 500), failed attempts by status (0: no answer), percentiles of
+    the answered ones."""
     by_route: dict[str, list[float]] = defaultdict(list)
     failed: Counter[str] = Counter()
+    failed_statuses: dict[str, Counter[int]] = defaultdict(Counter)
     for route, status, ms in samples:
         if 0 < status < 500:
             by_route[route].append(ms)
         else:
             failed[route] += 1
+            failed_statuses[route][status] += 1
     table = {}
     for route in sorted(set(by_route) | set(failed)):
         ms = np.asarray(by_route.get(route, [np.nan]))
@@ -590,12 +593,19 @@ def latency_table(samples: list[tuple[str, int, float]]) -> dict[str, dict[str, 
         table[route] = {
             "n": len(by_route.get(route, [])),
             "failed_attempts": failed[route],
+            "failed_statuses": {str(k): v for k, v in sorted(failed_statuses[route].items())},
             "p50_ms": round(float(p50), 1),
             "p95_ms": round(float(p95), 1),
             "p99_ms": round(float(p99), 1),
             "max_ms": round(float(np.max(ms)), 1),
         }
     return table
+
+
+def server_errors(log_path: Path, limit: int = 20) -> list[str]:
+    """The first error lines of the server's log (tracebacks and logged errors), for the report."""
+    lines = log_path.read_text(errors="replace").splitlines() if log_path.exists() else []
+    return [line for line in lines if "ERROR" in line or "Error" in line][:limit]
 
 
 def server_samples(access_log: Path) -> list[tuple[str, int, float]]:
@@ -794,6 +804,7 @@ def run_database(kind: str, config: LoadConfig, stimuli_dir: Path, workdir: Path
             },
             "client_latency": client,
             "server_latency": latency_table(server_samples(server.access_log)),
+            "server_errors": server_errors(server.log_path),
             "submit_p99_ms": submit.get("p99_ms"),
             "submit_p99_target_met": submit.get("p99_ms", np.inf) < config.submit_p99_target_ms,
             "verification": verification,
@@ -820,6 +831,11 @@ def print_result(result: dict) -> None:
             print(f"   FAILED check {name}: {v['examples']}")
     for detail in result["failures"]:
         print(f"   participant failed: {detail}")
+    for route, s in result["client_latency"].items():
+        if s["failed_attempts"]:
+            print(f"   {route}: failed attempts by status (0 = no answer) {s['failed_statuses']}")
+    for line in result["server_errors"]:
+        print(f"   server: {line}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -59,6 +59,8 @@ class EvalConfig:
     speed_bins: int = 50
     speed_top_quantile: float = 0.99
     beat_sigma_s: float = metrics.BEAT_SIGMA_S
+    onset_hop_s: float = 0.01
+    onset_min_gap_s: float = 0.1
     # a prediction may differ in length from the recorded motion by this much (ends rounded differently)
     length_tolerance_s: float = 0.05
 
@@ -71,18 +73,30 @@ class EvalConfig:
             raise EvaluateError(f"speed_bins must be an integer >= 2, got {self.speed_bins!r}")
         if not 0 < self.speed_top_quantile <= 1:
             raise EvaluateError(f"speed_top_quantile must be in (0, 1], got {self.speed_top_quantile}")
-        if not self.beat_sigma_s > 0 or not self.length_tolerance_s >= 0:
+        if (
+            not min(self.beat_sigma_s, self.onset_hop_s, self.onset_min_gap_s) > 0
+            or self.length_tolerance_s < 0
+        ):
             raise EvaluateError(
-                f"need beat_sigma_s > 0 and length_tolerance_s >= 0, got {self.beat_sigma_s}, "
-                f"{self.length_tolerance_s}"
+                f"need beat_sigma_s, onset_hop_s, onset_min_gap_s > 0 and length_tolerance_s >= 0, got "
+                f"{self.beat_sigma_s}, {self.onset_hop_s}, {self.onset_min_gap_s}, {self.length_tolerance_s}"
             )
 
 
-def audio_onset_times_s(audio: np.ndarray, *, sr: int) -> np.ndarray:
-    """Onset times (s) of mono speech (n_samples,) by librosa's spectral-flux onset detector."""
+def audio_onset_times_s(
+    audio: np.ndarray, *, sr: int, hop_s: float = 0.01, min_gap_s: float = 0.1
+) -> np.ndarray:
+    """Onset times (s) of mono speech (n_samples,) by librosa's spectral-flux onset detector.
+
+    Analysed every hop_s (10 ms, the feature rate, rather than librosa's 512 samples), and no two onsets
+    closer than min_gap_s: faster than syllables, librosa's default of 30 ms reports one attack twice.
+    """
     import librosa
 
-    return librosa.onset.onset_detect(y=np.asarray(audio, dtype=np.float32), sr=sr, units="time")
+    hop_length = max(1, round(hop_s * sr))
+    wait = max(1, round(min_gap_s * sr / hop_length))  # in analysis frames
+    y = np.asarray(audio, dtype=np.float32)
+    return librosa.onset.onset_detect(y=y, sr=sr, hop_length=hop_length, wait=wait, units="time")
 
 
 @dataclass
@@ -237,7 +251,18 @@ def evaluate(
         sr = check_wav(recordings[name].wav_path).sr
         audio = load_wav(recordings[name].wav_path, sr=sr)
         mats, pos = euler_to_matrix_joints(euler, orders), forward_kinematics(motion)
-        refs.append(_Reference(name, motion, euler, mats, pos, audio_onset_times_s(audio, sr=sr), audio, sr))
+        refs.append(
+            _Reference(
+                name,
+                motion,
+                euler,
+                mats,
+                pos,
+                audio_onset_times_s(audio, sr=sr, hop_s=cfg.onset_hop_s, min_gap_s=cfg.onset_min_gap_s),
+                audio,
+                sr,
+            )
+        )
     true_speeds = np.concatenate([metrics.joint_speeds(r.pos, fps=fps).ravel() for r in refs])
     top = float(np.quantile(true_speeds, cfg.speed_top_quantile))
     if not top > 0:
@@ -320,7 +345,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
         "jerk (u/s^3) and acceleration (u/s^2) of FK positions; *_true: the ground truth's, same frames",
         f"speed_hellinger: {cfg.speed_bins} equal bins of joint speed from 0 to the ground truth's "
         f"{cfg.speed_top_quantile:g} quantile, faster speeds in the last bin",
-        f"beat_consistency: sigma {cfg.beat_sigma_s} s, librosa onsets, beats = minima of mean joint speed",
+        f"beat_consistency: sigma {cfg.beat_sigma_s} s; librosa onsets ({cfg.onset_hop_s} s hop, at least "
+        f"{cfg.onset_min_gap_s} s apart); motion beats = local minima of the mean joint speed",
     ]
     (args.out / "metrics.md").write_text(to_markdown(table, title="Objective metrics", notes=notes))
     (args.out / "evaluate.json").write_text(

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -25,8 +26,8 @@ from generator.train import (
     CHECKPOINT_FORMAT,
     Normaliser,
     choose_device,
+    cpu_threads,
     decode_matrices,
-    euler_to_matrices,
     matrices_to_euler,
     skeleton_from_dict,
 )
@@ -96,11 +97,7 @@ def load_checkpoint(path: str | Path, *, device: str | torch.device | None = Non
     )
     model.load_state_dict(ckpt["model_state"])
     model.to(device).eval()
-    norm = Normaliser.from_dict(ckpt["normaliser"])
-    norm = Normaliser(
-        *(t.to(device) for t in (norm.input_mean, norm.input_std, norm.output_mean, norm.output_std)),
-        position_scale=norm.position_scale,
-    )
+    norm = Normaliser.from_dict(ckpt["normaliser"]).to(device)
     template_values = ckpt["template_values"].numpy().astype(np.float64)[None, :]
     template = Motion(skeleton, float(ckpt["frame_time_s"]), template_values, source=str(path))
     skip = {"model_state", "optimizer_state", "normaliser", "template_values", "skeleton", "rng"}
@@ -121,11 +118,12 @@ def _mono(samples: np.ndarray) -> np.ndarray:
     return a
 
 
-def predict(gen: Generator, features: np.ndarray) -> np.ndarray:
+def predict(gen: Generator, features: np.ndarray, *, threads: int | None = None) -> np.ndarray:
     """MFCC frames (T, n_mfcc) -> de-normalised network output (T, n_out), whole utterance in one pass.
 
     The per-frame layers run on overlapping stretches of FRAME_CHUNK frames (exact: each frame sees its own
     2C+1 inputs), the recurrent layer on the whole sequence, so memory grows with T only by (T, H) tensors.
+    `threads`: torch threads on CPU (default 1, see train.cpu_threads).
     """
     model, norm, C = gen.model, gen.normaliser, gen.preset.features.context
     x = (torch.as_tensor(features, dtype=torch.float32, device=gen.device) - norm.input_mean) / norm.input_std
@@ -133,7 +131,7 @@ def predict(gen: Generator, features: np.ndarray) -> np.ndarray:
     T = x.shape[1]
     lengths = torch.tensor([T], device=gen.device)
     model.check_input(x, lengths)
-    with torch.inference_mode():
+    with torch.inference_mode(), cpu_threads(threads, gen.device):
         parts = []
         for start in range(0, T, FRAME_CHUNK):
             stop = min(T, start + FRAME_CHUNK)
@@ -150,23 +148,25 @@ def predict(gen: Generator, features: np.ndarray) -> np.ndarray:
     return y.cpu().numpy().astype(np.float64)
 
 
-def _keyframe_slerp(quats: np.ndarray, fps: float, keyframe_fps: float) -> np.ndarray:
-    """The paper's smoothing: keep frames at keyframe_fps (and the last frame), slerp the frames between.
-
-    quats (F, J, 4) continuous in time -> (F, J, 4).
-    """
-    F = quats.shape[0]
-    if keyframe_fps <= 0:
+def keyframe_indices(n_frames: int, fps: float, keyframe_fps: float) -> np.ndarray:
+    """The paper's reduced frame rate: frames nearest k / keyframe_fps seconds, and the last frame. (K,)"""
+    if not keyframe_fps > 0:
         raise InferError(f"keyframe_fps must be > 0, got {keyframe_fps}")
-    if keyframe_fps >= fps or F < 3:
-        return quats
-    step_s = 1.0 / keyframe_fps
-    times = np.arange(0.0, (F - 1) / fps + 1e-9, step_s)
-    keys = np.unique(np.append(np.round(times * fps).astype(np.int64), F - 1))  # (K,) frame indices
-    seg = np.clip(np.searchsorted(keys, np.arange(F), side="right") - 1, 0, len(keys) - 2)  # (F,)
+    if keyframe_fps >= fps:
+        return np.arange(n_frames)
+    times = np.arange(0.0, (n_frames - 1) / fps + 1e-9, 1.0 / keyframe_fps)
+    return np.unique(np.append(np.round(times * fps).astype(np.int64), n_frames - 1))
+
+
+def slerp_keyframes(key_quats: np.ndarray, keys: np.ndarray, n_frames: int) -> np.ndarray:
+    """Fill every frame by slerp between the keyframes around it: (K, J, 4) at frames `keys` -> (F, J, 4)."""
+    if len(keys) == 1:
+        return np.repeat(key_quats, n_frames, axis=0)
+    frames = np.arange(n_frames)
+    seg = np.clip(np.searchsorted(keys, frames, side="right") - 1, 0, len(keys) - 2)  # (F,)
     k0, k1 = keys[seg], keys[seg + 1]
-    u = (np.arange(F) - k0) / (k1 - k0)  # (F,) in [0, 1]
-    return rotations.quat_slerp(quats[k0], quats[k1], u[:, None])
+    u = (frames - k0) / (k1 - k0)  # (F,) in [0, 1]
+    return rotations.quat_slerp(key_quats[seg], key_quats[seg + 1], u[:, None])
 
 
 def _savgol(m: np.ndarray, fps: float, window_s: float, polyorder: int) -> np.ndarray:
@@ -226,12 +226,12 @@ def generate_motion(
         else:
             euler[:, list(gen.joints)] = matrices_to_euler(decode_matrices(y, orders, rep), orders)
     else:
-        m = decode_matrices(y, orders, rep)  # (T, Jp, 3, 3)
-        if postprocess == "paper":
-            q = rotations.quat_continuity(rotations.matrix_to_quat(m), axis=0)
-            m = rotations.quat_to_matrix(_keyframe_slerp(q, cfg.fps, keyframe_fps))
+        if postprocess == "paper":  # only the keyframes need decoding
+            keys = keyframe_indices(T, cfg.fps, keyframe_fps)
+            q = rotations.matrix_to_quat(decode_matrices(y[keys], orders, rep))  # (K, Jp, 4)
+            m = rotations.quat_to_matrix(slerp_keyframes(rotations.quat_continuity(q, axis=0), keys, T))
         else:
-            m = _savgol(m, cfg.fps, savgol_window_s, savgol_polyorder)
+            m = _savgol(decode_matrices(y, orders, rep), cfg.fps, savgol_window_s, savgol_polyorder)
         euler[:, list(gen.joints)] = matrices_to_euler(m, orders)
     motion = gen.template.with_rotations(euler, frame_time_s=1.0 / cfg.fps)
     if fps is not None and not math.isclose(fps, cfg.fps, rel_tol=1e-9):
@@ -256,13 +256,17 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_generate(args: argparse.Namespace) -> int:
-    gen = load_checkpoint(args.checkpoint, device=args.device)
-    samples = audio_mod.load_wav(args.speech, sr=gen.preset.features.sr)
-    motion = generate_motion(
-        gen, samples, sr=gen.preset.features.sr, fps=args.fps, postprocess=args.postprocess,
-        keyframe_fps=args.keyframe_fps,
-    )  # fmt: skip
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_bvh(motion, args.out)
+    try:
+        gen = load_checkpoint(args.checkpoint, device=args.device)
+        samples = audio_mod.load_wav(args.speech, sr=gen.preset.features.sr)
+        motion = generate_motion(
+            gen, samples, sr=gen.preset.features.sr, fps=args.fps, postprocess=args.postprocess,
+            keyframe_fps=args.keyframe_fps,
+        )  # fmt: skip
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        write_bvh(motion, args.out)
+    except ValueError as exc:  # every module's error type (InferError, AudioError, BVHError...) is one
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     print(f"{args.out}: {motion.n_frames} frames at {motion.fps:g} fps ({motion.duration_s:.2f} s)")
     return 0

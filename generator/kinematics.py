@@ -12,14 +12,11 @@ from collections.abc import Callable
 import numpy as np
 
 from generator.bvh import Motion, Skeleton
-from generator.rotations import euler_matrix_entries
+from generator.rotations import euler_matrix_components
 
 
 class KinematicsError(ValueError):
     """Arrays that do not fit the skeleton they are posed on."""
-
-
-Entries = list[list[np.ndarray]]  # 3 x 3 nested lists of (n, F) arrays: component-first rotation matrices
 
 
 class _Plan:
@@ -68,14 +65,14 @@ class _Plan:
 def _pose(
     skeleton: Skeleton,
     plan: _Plan,
-    local: Callable[[int, int, str], Entries],
+    local: Callable[[int, int, str], np.ndarray],
     translations: np.ndarray,
     *,
     end_sites: bool,
 ) -> tuple[np.ndarray, np.ndarray]:
     """FK core on component-first blocks in `plan` order.
 
-    local(r0, r1, order) -> entries of the local rotations of rot rows r0..r1 (one rotation order);
+    local(r0, r1, order) -> (3, 3, r1 - r0, F) local rotations of rot rows r0..r1 (one rotation order);
     translations: (3, J, F) in plan.pos_order. Returns positions (3, J [+ E], F) in JOINT order (End Sites
     appended in joint order) and world rotations (3, 3, R, F) in plan.rot_order.
     """
@@ -83,35 +80,19 @@ def _pose(
     pos = np.empty_like(translations)  # (3, J, F)
     rot = np.empty((3, 3, plan.rot_order.size, n_frames))
     for ps, pe, rs, _, groups in plan.levels:
-        joints = plan.pos_order[ps:pe]
-        par = plan.parents[joints]
+        par = plan.parents[plan.pos_order[ps:pe]]
         if par[0] < 0:  # roots form depth 0 and only depth 0
             pos[:, ps:pe] = translations[:, ps:pe]
             for g0, g1, order in groups:
-                ent = local(g0, g1, order)
-                for a in range(3):
-                    for c in range(3):
-                        rot[a, c, g0:g1] = ent[a][c]
+                rot[:, :, g0:g1] = local(g0, g1, order)
             continue
         p_rot = rot[:, :, plan.rot_rank[par]]  # (3, 3, n, F)
-        p_pos = pos[:, plan.pos_rank[par]]  # (3, n, F)
-        t = translations[:, ps:pe]
-        for a in range(3):
-            out = pos[a, ps:pe]
-            np.multiply(p_rot[a, 0], t[0], out=out)
-            out += p_rot[a, 1] * t[1]
-            out += p_rot[a, 2] * t[2]
-            out += p_pos[a]
+        # world position = parent's + parent's world rotation @ translation (einsum beats 3x3 products here)
+        np.einsum("abnf,bnf->anf", p_rot, translations[:, ps:pe], out=pos[:, ps:pe])
+        pos[:, ps:pe] += pos[:, plan.pos_rank[par]]
         for g0, g1, order in groups:
-            ent = local(g0, g1, order)
             k0, k1 = g0 - rs, g1 - rs  # the same joints' rows in this level's p_rot
-            for a in range(3):
-                pa = [p_rot[a, b, k0:k1] for b in range(3)]
-                for c in range(3):
-                    out = rot[a, c, g0:g1]
-                    np.multiply(pa[0], ent[0][c], out=out)
-                    out += pa[1] * ent[1][c]
-                    out += pa[2] * ent[2][c]
+            np.einsum("abnf,bcnf->acnf", p_rot[:, :, k0:k1], local(g0, g1, order), out=rot[:, :, g0:g1])
     positions = pos[:, plan.pos_rank]  # (3, J, F) in joint order
     if end_sites and plan.has_end.any():
         owners = np.flatnonzero(plan.has_end)
@@ -122,8 +103,8 @@ def _pose(
     return positions, rot
 
 
-def _motion_inputs(motion: Motion, plan: _Plan) -> tuple[Callable[[int, int, str], Entries], np.ndarray]:
-    """Local-rotation entries and (3, J, F) translations in plan order, straight from the channel columns."""
+def _motion_inputs(motion: Motion, plan: _Plan) -> tuple[Callable[[int, int, str], np.ndarray], np.ndarray]:
+    """Local rotations and (3, J, F) translations in plan order, straight from the channel columns."""
     sk = motion.skeleton
     padded = np.empty((sk.n_channels + 1, motion.n_frames))  # (C + 1, F); row -1 reads 0
     padded[:-1] = motion.values.T
@@ -132,8 +113,8 @@ def _motion_inputs(motion: Motion, plan: _Plan) -> tuple[Callable[[int, int, str
     pcols = sk.position_columns[plan.pos_order].T  # (3, J)
     translations = np.where((pcols >= 0)[..., None], padded[pcols], sk.offsets[plan.pos_order].T[..., None])
 
-    def local(r0: int, r1: int, order: str) -> Entries:
-        return euler_matrix_entries((angles[0, r0:r1], angles[1, r0:r1], angles[2, r0:r1]), order)
+    def local(r0: int, r1: int, order: str) -> np.ndarray:
+        return euler_matrix_components((angles[0, r0:r1], angles[1, r0:r1], angles[2, r0:r1]), order)
 
     return local, translations
 
@@ -161,8 +142,8 @@ def forward_kinematics_arrays(
     plan = _Plan(skeleton, all_rotations=True, end_sites=end_sites)
     comp = local_rotations[:, plan.rot_order].transpose(2, 3, 1, 0)  # (3, 3, R, F)
 
-    def local(r0: int, r1: int, order: str) -> Entries:
-        return [[comp[a, c, r0:r1] for c in range(3)] for a in range(3)]
+    def local(r0: int, r1: int, order: str) -> np.ndarray:
+        return comp[:, :, r0:r1]
 
     pos, rot = _pose(
         skeleton, plan, local, translations[:, plan.pos_order].transpose(2, 1, 0), end_sites=end_sites

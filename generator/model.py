@@ -1,4 +1,4 @@
-"""The speech -> gesture network of Takeuchi et al. (HAI 2017) and its simple-RNN baseline (architecture only).
+"""The speech -> gesture network of Takeuchi et al. (HAI 2017) and its simple-RNN baseline; architecture only.
 
 Sits between the MFCC features of generator/audio.py and the rotation targets that generator/train.py fits and
 generator/infer.py turns back into BVH motion.
@@ -9,8 +9,8 @@ per-frame dense ReLU layers (256 units), each followed by batch norm and 10 % dr
 (256 units each way) over the whole utterance whose forward and backward outputs are SUMMED, then batch norm
 and dropout; a linear output of n_joints x 3 Euler angles (x 6 for the 6-D target, x 4 for quaternions).
 
-Padding. A batch holds whole utterances of different lengths, padded at the end, with `lengths` (B,) giving the
-real frame counts. Padded frames never reach a real frame's output:
+Padding. A batch holds whole utterances of different lengths, padded at the end, with `lengths` (B,) giving
+the real frame counts. Padded frames never reach a real frame's output:
 - context stacking repeats each utterance's own edge frames (not the padding), as audio.stack_context does;
 - batch norm in training computes its mean and variance over the real frames only (MaskedBatchNorm, below);
 - the backward direction of the recurrent layer reads each utterance reversed within its own length, so it
@@ -18,11 +18,11 @@ real frame counts. Padded frames never reach a real frame's output:
 - padded output frames are set to zero (the loss masks them anyway).
 
 The simple-RNN baseline. The paper says only "a simple RNN network trained on the same data with the same
-parameters" and names the rows of Table 1 "Bi-Directional LSTM" and "Simple RNN". Our reading: the same network
-with Keras' SimpleRNN (tanh, 256 units) in the LSTM's place, forward only: the paper was written in Keras, where
-SimpleRNN is one-directional unless wrapped in Bidirectional, and the name contrasts "Bi-Directional" with
-nothing. `ModelConfig.bidirectional` makes either reading available (a bidirectional RNN also sums its two
-directions).
+parameters" and names the rows of Table 1 "Bi-Directional LSTM" and "Simple RNN". Our reading: the same
+network with Keras' SimpleRNN (tanh, 256 units) in the LSTM's place, forward only: the paper was written in
+Keras, where SimpleRNN is one-directional unless wrapped in Bidirectional, and the name contrasts
+"Bi-Directional" with nothing. `ModelConfig.bidirectional` makes either reading available (a bidirectional
+RNN also sums its two directions).
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ def stack_context(x: torch.Tensor, context: int, lengths: torch.Tensor | None = 
 
 
 def reverse_within_length(lengths: torch.Tensor, n_frames: int) -> torch.Tensor:
-    """(B, T) time indices that reverse frames 0..length-1 of each utterance and leave its padding in place."""
+    """(B, T) time indices reversing frames 0..length-1 of each utterance, its padding left in place."""
     t = torch.arange(n_frames, device=lengths.device)[None, :]
     return torch.where(t < lengths[:, None], lengths[:, None] - 1 - t, t)
 

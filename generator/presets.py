@@ -20,7 +20,7 @@ Representation = Literal["euler", "sixd", "quat"]
 REPRESENTATION_WIDTH: dict[str, int] = {"euler": 3, "sixd": 6, "quat": 4}
 
 # The revised setting drops the legs: for the paper's 51-joint skeleton the 8 joints Left/Right UpLeg, Leg,
-# Foot, ToeBase; the same pattern catches the common spellings of other skeletons (Thigh, Knee, Shin, Toe_End).
+# Foot, ToeBase; the same pattern catches other skeletons' spellings (Thigh, Knee, Shin, Toe_End).
 LEG_JOINTS_PATTERN = r"(UpLeg|Leg|Thigh|Knee|Shin|Calf|Ankle|Foot|Toe)"
 
 
@@ -61,7 +61,8 @@ class TargetConfig:
     def __post_init__(self) -> None:
         if self.representation not in REPRESENTATION_WIDTH:
             raise PresetError(
-                f"target representation must be one of {sorted(REPRESENTATION_WIDTH)}, got {self.representation!r}"
+                f"target representation must be one of {sorted(REPRESENTATION_WIDTH)}, "
+                f"got {self.representation!r}"
             )
         if not self.fk_loss_weight >= 0:
             raise PresetError(f"fk_loss_weight must be >= 0, got {self.fk_loss_weight}")

@@ -49,31 +49,32 @@ def _matrices(m: np.ndarray, name: str = "matrix") -> np.ndarray:
     return m
 
 
-def euler_matrix_entries(angles_rad: Sequence[np.ndarray], order: str) -> list[list[np.ndarray]]:
-    """The nine entries m[r][c] of euler_to_matrix for angle arrays (a, b, c) in RADIANS, in `order`.
+def euler_matrix_components(
+    angles_rad: Sequence[np.ndarray], order: str, *, out: np.ndarray | None = None
+) -> np.ndarray:
+    """Rotation matrices components-first: (3, 3, *shape) from angle arrays (a, b, c) in RADIANS, in `order`.
 
-    For component-first callers (forward kinematics over (J, F) blocks) that want no (..., 3, 3) array.
+    For callers that work on whole (J, F) blocks (forward kinematics): entry [r, c] is one contiguous array.
     The closed form of R_i(a) R_j(b) R_k(c); for an odd order (XZY, YXZ, ZYX) it is the even form mirrored,
     which flips the sign of every sine.
     """
     i, j, k = _axes_of(order)
-    s = 1.0 if (j - i) % 3 == 1 else -1.0
     a, b, c = (np.asarray(x, dtype=np.float64) for x in angles_rad)
     ca, cb, cc = np.cos(a), np.cos(b), np.cos(c)
     sa, sb, sc = np.sin(a), np.sin(b), np.sin(c)
-    if s < 0:
+    if (j - i) % 3 != 1:
         sa, sb, sc = -sa, -sb, -sc
+    m = np.empty((3, 3) + np.broadcast_shapes(a.shape, b.shape, c.shape)) if out is None else out
     sa_sb, ca_sb = sa * sb, ca * sb
-    m: list[list[np.ndarray]] = [[None] * 3 for _ in range(3)]  # type: ignore[list-item]
-    m[i][i] = cb * cc
-    m[i][j] = -cb * sc
-    m[i][k] = sb
-    m[j][i] = ca * sc + sa_sb * cc
-    m[j][j] = ca * cc - sa_sb * sc
-    m[j][k] = -sa * cb
-    m[k][i] = sa * sc - ca_sb * cc
-    m[k][j] = sa * cc + ca_sb * sc
-    m[k][k] = ca * cb
+    np.multiply(cb, cc, out=m[i, i, ...])
+    np.multiply(-cb, sc, out=m[i, j, ...])
+    m[i, k] = sb
+    m[j, i] = ca * sc + sa_sb * cc
+    m[j, j] = ca * cc - sa_sb * sc
+    np.multiply(-sa, cb, out=m[j, k, ...])
+    m[k, i] = sa * sc - ca_sb * cc
+    m[k, j] = sa * cc + ca_sb * sc
+    np.multiply(ca, cb, out=m[k, k, ...])
     return m
 
 
@@ -84,12 +85,8 @@ def euler_to_matrix(angles_deg: np.ndarray, order: str) -> np.ndarray:
     Rotation.from_euler(order, angles, degrees=True) with an uppercase order.
     """
     rad = np.deg2rad(_last_axis(angles_deg, 3, "angles_deg"))
-    entries = euler_matrix_entries((rad[..., 0], rad[..., 1], rad[..., 2]), order)
-    out = np.empty(rad.shape[:-1] + (3, 3))
-    for r in range(3):
-        for c in range(3):
-            out[..., r, c] = entries[r][c]
-    return out
+    comp = euler_matrix_components((rad[..., 0], rad[..., 1], rad[..., 2]), order)  # (3, 3, ...)
+    return np.ascontiguousarray(np.moveaxis(comp, (0, 1), (-2, -1)))
 
 
 def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:

@@ -583,6 +583,10 @@ def check_checkpoint(
             f"{checkpoint}: its training skeleton differs from the dataset's ({reference}): {diff}"
         )
     ckpt_split = gen.info.get("split") or {}
+    if not ckpt_split:
+        log.warning(
+            "%s records no training split: cannot check that it never saw the held-out utterances", checkpoint
+        )
     seen = sorted(set(held_out) & (set(ckpt_split.get("train", ())) | set(ckpt_split.get("val", ()))))
     if seen:
         raise StimuliError(

@@ -13,6 +13,7 @@ import json
 import logging
 import math
 import os
+import sys
 import time
 from collections.abc import Sequence
 from contextlib import contextmanager
@@ -226,6 +227,12 @@ class Normaliser:
             "position_scale": float(self.position_scale),
         }
 
+    def to(self, device: torch.device) -> Normaliser:
+        return Normaliser(
+            self.input_mean.to(device), self.input_std.to(device), self.output_mean.to(device),
+            self.output_std.to(device), self.position_scale,
+        )  # fmt: skip
+
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Normaliser:
         return cls(d["input_mean"], d["input_std"], d["output_mean"], d["output_std"], d["position_scale"])
@@ -314,10 +321,25 @@ def seed_everything(seed: int) -> torch.Generator:
 
 
 @contextmanager
+def cpu_threads(n: int | None, device: torch.device):
+    """torch's intra-op threads for a block on CPU: one by default, restored afterwards.
+
+    The recurrent layer runs step by step on small matrices (batch x 256); splitting those across threads
+    costs a synchronisation per step that outweighs the work, and on a loaded machine (more runnable
+    processes than cores) it made the same epoch 7-20x slower than one thread.
+    """
+    previous = torch.get_num_threads()
+    if device.type == "cpu":
+        torch.set_num_threads(1 if n is None else n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+@contextmanager
 def _deterministic(device: torch.device):
     previous = torch.are_deterministic_algorithms_enabled()
-    if device.type == "cuda":
-        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # cuBLAS needs it for repeatable sums
     torch.use_deterministic_algorithms(True, warn_only=True)
     try:
         yield
@@ -463,17 +485,17 @@ def train(
     device: str | torch.device | None = None,
     progress: bool = True,
     resume: bool = False,
+    threads: int | None = None,
 ) -> TrainResult:
     """Train `preset` on the dataset folder; write best.pt, last.pt, config.json, history.csv and loss.png.
 
     `epochs` overrides the preset's (and extends a resumed run). With `resume`, training continues from
     out_dir/last.pt with the preset stored there (the given preset must agree apart from epochs). Ctrl-C ends
-    training after saving history and plot; last.pt then holds the last completed epoch.
+    training after saving history and plot; last.pt then holds the last completed epoch. `threads`: torch
+    threads on CPU (default 1, see cpu_threads).
     """
-    from tqdm import tqdm
-
     dataset_dir, out_dir = Path(dataset_dir), Path(out_dir)
-    last_path, best_path = out_dir / "last.pt", out_dir / "best.pt"
+    last_path = out_dir / "last.pt"
     if epochs is not None:
         preset = preset.with_options(epochs=epochs)
     resumed: dict[str, Any] | None = None
@@ -494,6 +516,27 @@ def train(
         )
     out_dir.mkdir(parents=True, exist_ok=True)
     device = choose_device(device)
+    if device.type == "cuda":  # read when cuBLAS starts, so before the first CUDA matrix product
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    with cpu_threads(threads, device):
+        return _train(
+            dataset_dir, preset, out_dir, seed=seed, device=device, progress=progress, resumed=resumed
+        )
+
+
+def _train(
+    dataset_dir: Path,
+    preset: Preset,
+    out_dir: Path,
+    *,
+    seed: int,
+    device: torch.device,
+    progress: bool,
+    resumed: dict[str, Any] | None,
+) -> TrainResult:
+    from tqdm import tqdm
+
+    last_path, best_path = out_dir / "last.pt", out_dir / "best.pt"
     shuffle = seed_everything(seed)
 
     split, train_ex, val_ex = _prepare(dataset_dir, preset, progress)
@@ -518,8 +561,7 @@ def train(
         norm = Normaliser.from_dict(resumed["normaliser"])
         train_data, _ = _split_data(train_ex, joints, orders, rep, norm)
     val_data, _ = _split_data(val_ex, joints, orders, rep, norm)
-    norm = Normaliser(*(t.to(device) for t in (norm.input_mean, norm.input_std, norm.output_mean, norm.output_std)),
-                      position_scale=norm.position_scale)  # fmt: skip
+    norm = norm.to(device)
     objective = _Objective(preset, norm, orders, fk)
     if fk is not None and resumed is None:
         with torch.no_grad():  # positions' spread over the training set: one sample batch is enough
@@ -527,9 +569,10 @@ def train(
             pos = objective.positions(y.to(device))[frame_mask(lengths, x.shape[1])]  # (N, J, 3)
             norm.position_scale = float(pos.std(dim=0).pow(2).mean().sqrt().clamp(min=1e-6))
 
+    n_out = len(joints) * preset.target.width
     model = GestureNet(
-        preset.model, n_mfcc=preset.features.n_mfcc, context=preset.features.context, n_out=len(joints) * preset.target.width
-    ).to(device)  # fmt: skip
+        preset.model, n_mfcc=preset.features.n_mfcc, context=preset.features.context, n_out=n_out
+    ).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=preset.train.learning_rate)
 
     # the constant mean pose of the training set, in the paper's unit on the validation frames
@@ -708,6 +751,7 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", help="cpu or cuda (default: cuda when present)")
     parser.add_argument("--target", choices=sorted(REPRESENTATION_WIDTH), help="override the rotation target")
     parser.add_argument("--fk-loss", type=float, help="weight of the forward-kinematics position loss")
+    parser.add_argument("--threads", type=int, help="torch threads on CPU (default 1: see train.cpu_threads)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -715,12 +759,16 @@ def run_train(args: argparse.Namespace) -> int:
     from tqdm.contrib.logging import logging_redirect_tqdm
 
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    preset = get_preset(args.preset).with_options(representation=args.target, fk_loss_weight=args.fk_loss)
-    with logging_redirect_tqdm():
-        result = train(
-            args.dataset, preset, args.out, seed=args.seed, epochs=args.epochs, device=args.device,
-            progress=not args.no_progress, resume=args.resume,
-        )  # fmt: skip
+    try:
+        preset = get_preset(args.preset).with_options(representation=args.target, fk_loss_weight=args.fk_loss)
+        with logging_redirect_tqdm():
+            result = train(
+                args.dataset, preset, args.out, seed=args.seed, epochs=args.epochs, device=args.device,
+                progress=not args.no_progress, resume=args.resume, threads=args.threads,
+            )  # fmt: skip
+    except ValueError as exc:  # every module's error type (TrainError, DatasetError, BVHError...) is one
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     print(
         f"best epoch {result.best_epoch}: val {result.best_val_loss:.4g}, val Euler MSE "
         f"{result.best_val_euler_deg2:.1f} deg^2 (mean pose {result.mean_pose_val_euler_deg2:.1f})\n"

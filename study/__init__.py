@@ -42,6 +42,8 @@ def create_app(test_config: dict | None = None) -> Flask:
         SESSION_COOKIE_SAMESITE="Lax",
         SESSION_COOKIE_NAME="study_session",
         PERMANENT_SESSION_LIFETIME=timedelta(days=2),
+        # a cookie re-signed on every response (with Vary: Cookie) would defeat the prefetch of the next trial
+        SESSION_REFRESH_EACH_REQUEST=False,
     )
     for key in ENVIRONMENT_KEYS:
         value = os.environ.get(f"STUDY_{key}")
@@ -49,16 +51,16 @@ def create_app(test_config: dict | None = None) -> Flask:
             app.config[key] = value
     if test_config:
         app.config.from_mapping(test_config)
-    # Secure cookies unless debugging or testing over plain http; settable either way
-    app.config.setdefault("SESSION_COOKIE_SECURE", not (app.debug or app.testing))
+    # Secure cookies unless debugging or testing over plain http; the environment or test_config may overrule
+    secure = not (app.debug or app.testing)
     if "STUDY_SESSION_COOKIE_SECURE" in os.environ:
-        app.config["SESSION_COOKIE_SECURE"] = os.environ["STUDY_SESSION_COOKIE_SECURE"].lower() in (
-            "1",
-            "true",
-            "yes",
-        )
+        secure = os.environ["STUDY_SESSION_COOKIE_SECURE"].lower() in ("1", "true", "yes")
+    app.config["SESSION_COOKIE_SECURE"] = (test_config or {}).get("SESSION_COOKIE_SECURE", secure)
     if not app.config["SECRET_KEY"] and (app.debug or app.testing):
         app.config["SECRET_KEY"] = os.urandom(32).hex()
+
+    if app.config["DATABASE_URL"] == DEFAULT_DATABASE_URL:
+        Path(app.instance_path).mkdir(exist_ok=True)  # SQLite creates the file, not its folder
 
     from study import auth, db, errors, export, i18n, manifest, participant, researcher
 

@@ -90,4 +90,4 @@ def set_researcher_password_command(username: str) -> None:
         set_researcher_password(username, password)
     except AuthError as exc:
         raise click.ClickException(str(exc)) from None
-    click.echo(f"stored a salted hash of {username!r}'s password")
+    click.echo(f"stored a salted hash of the password of {username!r}")

@@ -77,6 +77,7 @@ MESSAGES: dict[str, dict[str, str]] = {
         "save_failed_retrying": "Saving failed; trying again. Your answers stay on the page.",
         "answer_all": "Please answer every question for all three animations.",
         "audio_blocked": "Your browser blocked the sound. Please press play again.",
+        "load_failed": "This trial could not be loaded; please reload the page.",
     },
     "ja": {
         "welcome_heading": "ようこそ",
@@ -149,6 +150,7 @@ MESSAGES: dict[str, dict[str, str]] = {
         "save_failed_retrying": "保存に失敗しました。再試行しています。回答はページに残っています。",
         "answer_all": "三つのアニメーションすべてについて、すべての質問に答えてください。",
         "audio_blocked": "ブラウザが音声の再生をブロックしました。もう一度再生ボタンを押してください。",
+        "load_failed": "この試行を読み込めませんでした。ページを再読み込みしてください。",
     },
 }
 TRIAL_TEXT_KEYS = (
@@ -159,6 +161,7 @@ TRIAL_TEXT_KEYS = (
     "save_failed_retrying",
     "answer_all",
     "audio_blocked",
+    "load_failed",
 )
 assert MESSAGES["en"].keys() == MESSAGES["ja"].keys(), "every text needs both languages"
 

@@ -1,5 +1,6 @@
-// Small scripts of the non-trial pages: the window size for the consent form, the sound check's clip, and the
-// end page's redirect (which only exists once the server has stored the last answer).
+// Small page scripts beside the trial player: the window size for the consent form (and a warning on trial pages
+// when the window shrinks below the minimum), the sound check's clip, and the end page's redirect (that page only
+// exists once the server has stored the last answer).
 "use strict";
 
 (function consentForm() {
@@ -22,6 +23,24 @@
   update();
   window.addEventListener("resize", update);
   form.addEventListener("submit", update);
+})();
+
+(function trialScreenWarning() {
+  const warning = document.getElementById("screen-warning");
+  if (!warning || document.getElementById("consent-form")) return;
+  const minWidth = Number(warning.dataset.minWidth);
+  const minHeight = Number(warning.dataset.minHeight);
+  function update() {
+    const width = window.innerWidth;
+    const height = window.innerHeight;
+    const small = width < minWidth || height < minHeight;
+    warning.hidden = !small;
+    if (small) {
+      warning.textContent = warning.dataset.text.replace("{width}", width).replace("{height}", height);
+    }
+  }
+  update();
+  window.addEventListener("resize", update);
 })();
 
 (function soundCheck() {

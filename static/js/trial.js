@@ -822,7 +822,7 @@ function runTrial(config) {
   load().catch((error) => {
     events.log('load_error', 0);
     events.flush();
-    say(`${text.load_failed ?? 'The trial could not be loaded; please reload the page.'} (${error.message})`);
+    say(`${text.load_failed} (${error.message})`);
     throw error;
   });
 }

@@ -9,6 +9,7 @@ import pytest
 from scipy import stats as sps
 
 from analysis import stats
+from analysis.ordinal import ordinal_model
 from analysis.stats import StatsError
 
 
@@ -159,3 +160,15 @@ def test_degenerate_data_is_refused(likert):
         stats.pairwise_t(same)
     with pytest.raises(StatsError, match=r"engine must be one of pingouin, numpy, got 'r'"):
         stats.rm_anova(_long(likert[:, :3], ["original", "predicted", "mismatched"]), engine="r")
+
+
+def test_ordinal_model_is_skipped_with_a_reason_not_reported(likert):
+    two_levels = _long(np.where(likert[:, :3] > 4, 5.0, 3.0), ["original", "predicted", "mismatched"])
+    skipped = ordinal_model(two_levels)
+    assert skipped.status == "skipped" and skipped.table is None
+    assert skipped.test["reason"] == "only 2 distinct rating values; a cumulative-link model needs at least 3"
+    rng = np.random.default_rng(0)
+    ratings = _long(rng.integers(1, 8, (10, 3)).astype(float), ["original", "predicted", "mismatched"])
+    unfinished = ordinal_model(ratings, maxiter=1)
+    assert unfinished.status == "skipped"
+    assert "converge" in unfinished.test["reason"] or "ConvergenceWarning" in unfinished.test["reason"]

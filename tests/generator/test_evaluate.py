@@ -108,14 +108,15 @@ def test_config_validation():
         ev.EvalConfig(speed_bins=1)
 
 
-def test_audio_onsets_find_clicks():
+def test_audio_onsets_are_the_attacks_of_syllable_like_bursts():
     sr = 16000
-    audio = np.random.default_rng(0).normal(scale=1e-4, size=2 * sr).astype(np.float32)
-    for t in (0.5, 1.0, 1.5):
-        audio[int(t * sr) : int(t * sr) + 80] += 0.8  # 5 ms bursts
-    onsets = ev.audio_onset_times_s(audio, sr=sr)
-    assert len(onsets) == 3
-    np.testing.assert_allclose(onsets, [0.5, 1.0, 1.5], atol=0.04)
+    t = np.arange(2 * sr) / sr
+    audio = np.random.default_rng(0).normal(scale=1e-4, size=t.size)
+    for start in (0.5, 1.0, 1.5):  # a sharp attack, then a 40 ms decay, as a syllable
+        on = t >= start
+        audio[on] += 0.5 * np.exp(-(t[on] - start) / 0.04) * np.sin(2 * np.pi * 220 * t[on])
+    onsets = ev.audio_onset_times_s(audio.astype(np.float32), sr=sr)
+    np.testing.assert_allclose(onsets, [0.5, 1.0, 1.5], atol=0.02)
 
 
 def test_system_names_come_from_run_folders(tmp_path):

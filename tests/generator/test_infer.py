@@ -14,10 +14,10 @@ from generator import __main__ as cli
 from generator.audio import FeatureConfig
 from generator.bvh import Motion, Skeleton, read_bvh, write_bvh
 from generator.dataset import SplitConfig
-from generator.infer import InferError, generate_motion, load_checkpoint
+from generator.infer import InferError, generate_motion, keyframe_indices, load_checkpoint, slerp_keyframes
 from generator.model import ModelConfig
 from generator.presets import LEG_JOINTS_PATTERN, Preset, TargetConfig, TrainConfig
-from generator.rotations import euler_to_matrix_joints, geodesic_angle_deg
+from generator.rotations import euler_to_matrix_joints, geodesic_angle_deg, quat_normalize, quat_to_matrix
 from generator.train import train
 
 SR = 16000
@@ -207,3 +207,43 @@ def test_excluded_leg_joints_hold_the_template(tmp_path: Path) -> None:
         np.broadcast_to(gen.template.rotations_deg()[:, legs], (motion.n_frames, 2, 3)),
         atol=1e-9,
     )
+
+
+def test_keyframes_and_slerp_between_them() -> None:
+    assert keyframe_indices(101, 100.0, 10.0).tolist() == list(range(0, 101, 10))
+    assert keyframe_indices(105, 100.0, 10.0).tolist()[-3:] == [90, 100, 104]  # the last frame is kept too
+    assert keyframe_indices(3, 20.0, 10.0).tolist() == [0, 2]
+    assert keyframe_indices(7, 10.0, 30.0).tolist() == list(range(7))
+    with pytest.raises(InferError, match="keyframe_fps"):
+        keyframe_indices(10, 100.0, 0.0)
+    rng = np.random.default_rng(0)
+    keys = np.array([0, 10, 14])
+    q = quat_normalize(rng.normal(size=(3, 2, 4)))
+    filled = slerp_keyframes(q, keys, 15)
+    m = quat_to_matrix(filled)
+    np.testing.assert_allclose(geodesic_angle_deg(m[keys], quat_to_matrix(q)), 0, atol=1e-6)
+    half = geodesic_angle_deg(m[5], m[0])
+    np.testing.assert_allclose(half, geodesic_angle_deg(m[5], m[10]), atol=1e-6)  # midpoint of the arc
+    assert slerp_keyframes(q[:1], keys[:1], 4).shape == (4, 2, 4)
+
+
+def test_paper_postprocess_passes_through_the_keyframes(checkpoint: Path) -> None:
+    gen = load_checkpoint(checkpoint)
+    audio = _speech(1.3)
+    raw = generate_motion(gen, audio, sr=SR, postprocess="none")
+    smooth = generate_motion(gen, audio, sr=SR, postprocess="paper", keyframe_fps=10.0)
+    keys = keyframe_indices(raw.n_frames, gen.fps, 10.0)
+    orders = gen.skeleton.rotation_orders
+    m_raw = euler_to_matrix_joints(raw.rotations_deg()[keys], orders)
+    m_smooth = euler_to_matrix_joints(smooth.rotations_deg()[keys], orders)
+    assert geodesic_angle_deg(m_raw, m_smooth).max() < 1e-4
+
+
+def test_generate_command_reports_bad_input(checkpoint: Path, tmp_path: Path, capsys) -> None:
+    not_wav = tmp_path / "speech.wav"
+    not_wav.write_bytes(b"ID3\x03\x00 not really audio")
+    out = tmp_path / "x.bvh"
+    assert cli.main(["generate", str(checkpoint), str(not_wav), "-o", str(out)]) == 2
+    assert "speech.wav" in capsys.readouterr().err and not out.exists()
+    assert cli.main(["generate", str(tmp_path / "none.pt"), str(not_wav), "-o", str(out)]) == 2
+    assert "none.pt: no such checkpoint" in capsys.readouterr().err

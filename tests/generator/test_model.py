@@ -18,6 +18,15 @@ from generator.model import (
 )
 
 
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """One torch thread, as training and inference use on CPU (train.cpu_threads)."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
 def _net(seed: int = 0, **cfg) -> GestureNet:
     torch.manual_seed(seed)
     cfg = {"hidden_units": 16, "dropout": 0.0} | cfg
@@ -114,7 +123,7 @@ def test_padding_does_not_change_real_frames_in_eval() -> None:
 
 
 def test_padding_content_is_ignored_in_training_mode() -> None:
-    """Batch-norm statistics, the recurrent layer and the outputs of real frames ignore what the padding holds."""
+    """Batch-norm statistics, the recurrent layer and real frames' outputs ignore what the padding holds."""
     x, lengths = _batch()
     garbage = x.clone()
     mask = frame_mask(lengths, x.shape[1])

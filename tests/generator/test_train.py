@@ -43,8 +43,8 @@ def _write_dataset(root: Path, n: int = 6) -> Path:
     chans = (("Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation"),) + (
         ("Zrotation", "Xrotation", "Yrotation"),
     ) * 3
-    sk = Skeleton(names, np.array([-1, 0, 1, 2]), np.array([[0, 90, 0], [0, 20, 0], [-15, 20, 0], [-25, 0, 0]]),
-                  chans, (None, None, None, np.array([-8.0, 0, 0])))  # fmt: skip
+    offsets = np.array([[0, 90, 0], [0, 20, 0], [-15, 20, 0], [-25, 0, 0]])
+    sk = Skeleton(names, np.array([-1, 0, 1, 2]), offsets, chans, (None, None, None, np.array([-8.0, 0, 0])))
     (root / "speech").mkdir(parents=True)
     (root / "motion").mkdir()
     for i in range(n):
@@ -195,6 +195,8 @@ def test_train_command(tiny_data: Path, tmp_path: Path, monkeypatch, capsys) -> 
     assert cli.main(argv + ["--target", "sixd"]) == 0
     assert "checkpoint" in capsys.readouterr().out
     assert json.loads((out / "config.json").read_text())["preset"]["target"]["representation"] == "sixd"
+    assert cli.main(argv) == 2  # the run folder exists: refused with a message, not a traceback
+    assert "already holds a run" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------------------------------- target encoding
@@ -265,8 +267,8 @@ def test_paper_presets() -> None:
 
 def test_revised_preset_drops_exactly_the_eight_leg_joints() -> None:
     legs = [f"{side}{part}" for side in ("Left", "Right") for part in ("UpLeg", "Leg", "Foot", "ToeBase")]
-    rest = ["Hips", "Spine", "Spine1", "Spine2", "Neck", "Head", "LeftShoulder", "LeftArm", "LeftForeArm",
-            "LeftHand", "LeftHandThumb1", "LeftHandIndex3", "RightHandPinky2", "RightArm", "Head_End"]  # fmt: skip
+    rest = ["Hips", "Spine", "Spine1", "Spine2", "Neck", "Head", "LeftShoulder", "LeftArm", "LeftForeArm"]
+    rest += ["LeftHand", "LeftHandThumb1", "LeftHandIndex3", "RightHandPinky2", "RightArm", "Head_End"]
     target = get_preset("paper-revised").target
     assert [n for n in legs + rest if target.excludes(n)] == legs
 
@@ -298,3 +300,29 @@ def test_with_options_names_the_change() -> None:
         0.1,
     )
     assert get_preset("paper").with_options() == get_preset("paper")
+
+
+# ------------------------------------------------------------------------------------------- the demo corpus
+
+
+@pytest.fixture(scope="module")
+def demo_corpus(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("demo") / "corpus"
+    assert cli.main(["demo-corpus", str(root)]) == 0
+    return root
+
+
+def test_bilstm_beats_simple_rnn_beats_mean_pose_on_the_demo_corpus(
+    demo_corpus: Path, tmp_path: Path
+) -> None:
+    """Table 1's ordering, in its unit (validation Euler MSE, deg^2), with a CI-sized schedule (5 epochs).
+
+    At 20 epochs the demo presets gave BiLSTM 2.5, simple RNN 10.6, mean pose 20.5 deg^2.
+    """
+    bilstm = train(demo_corpus, get_preset("demo"), tmp_path / "bilstm", epochs=5, progress=False)
+    rnn = train(demo_corpus, get_preset("demo-rnn"), tmp_path / "rnn", epochs=5, progress=False)
+    assert bilstm.mean_pose_val_euler_deg2 == pytest.approx(rnn.mean_pose_val_euler_deg2)
+    mean_pose = bilstm.mean_pose_val_euler_deg2
+    assert bilstm.best_val_euler_deg2 < 0.9 * rnn.best_val_euler_deg2
+    assert rnn.best_val_euler_deg2 < 0.9 * mean_pose
+    assert bilstm.best_val_euler_deg2 < 0.5 * mean_pose

@@ -10,7 +10,6 @@ import csv
 import io
 import json
 import mimetypes
-import re
 from collections.abc import Iterator
 from pathlib import Path
 from urllib.parse import urlparse
@@ -118,6 +117,12 @@ def harness(browser) -> Iterator[object]:
     context.close()
 
 
+def motion_rows(lines: list[str]) -> list[list[str]]:
+    """The frame rows of a BVH motion section (the lines after "Frame Time:"), split into values."""
+    time_line = next(i for i, line in enumerate(lines) if line.strip().startswith("Frame Time"))
+    return [line.split() for line in lines[time_line + 1 :] if line.strip()]
+
+
 def reference_positions(text: str, frames: list[int]) -> tuple[list[str], np.ndarray]:
     """World positions of every joint, (len(frames), J, 3), by BVH's rules as docs/player.md states them.
 
@@ -156,9 +161,7 @@ def reference_positions(text: str, frames: list[int]) -> tuple[list[str], np.nda
             offsets[stack[-1]] = np.array([float(v) for v in tokens[1:4]])
         elif key == "CHANNELS":
             channels[stack[-1]] = tokens[2:]
-    time_line = next(i for i in range(motion_at, len(lines)) if lines[i].strip().startswith("Frame Time"))
-    rows = [line.split() for line in lines[time_line + 1 :] if line.strip()]
-    data = np.array(rows, dtype=np.float64)[frames]  # (F, C)
+    data = np.array(motion_rows(lines[motion_at:]), dtype=np.float64)[frames]  # (F, C)
     n = len(frames)
     world_pos = np.zeros((n, len(names), 3))
     world_rot: list[Rotation] = []
@@ -205,7 +208,7 @@ def test_player_poses_real_bvh_files_like_forward_kinematics(
     harness, shared_bvh_dir: Path, name: str
 ) -> None:
     text = (shared_bvh_dir / name).read_text()
-    n_frames = len(re.findall(r"^\s*-?[\d.]", text.split("MOTION", 1)[1], flags=re.MULTILINE))
+    n_frames = len(motion_rows(text.splitlines()))
     frames = sorted({0, n_frames // 3, n_frames // 2, n_frames - 1})
     shown = harness.evaluate(POSE_JS, {"text": text, "source": name, "frames": frames})
     names, expected = reference_positions(text, frames)

@@ -119,3 +119,32 @@ def test_lists_stay_balanced_under_concurrent_starts(app):
     with app.app_context():
         ids = get_session().scalars(select(Participant.public_id)).all()
     assert len(set(ids)) == n
+
+
+def test_design_c_through_the_app_fills_every_cell_five_times(tmp_path, stimuli_dir):
+    import json
+
+    from conftest import app_config
+
+    from study import create_app
+    from study.db import init_db
+    from study.definition import DEFAULT_DEFINITION
+    from study.manifest import load_stimuli
+
+    definition = json.loads(DEFAULT_DEFINITION.read_text(encoding="utf-8"))
+    definition["design"] = "C"
+    path = tmp_path / "design-c.json"
+    path.write_text(json.dumps(definition), encoding="utf-8")
+    app = create_app(app_config(f"sqlite:///{tmp_path / 'c.db'}"))
+    with app.app_context():
+        init_db()
+        load_stimuli(stimuli_dir / "manifest.json", definition_path=path)
+        study = active_study()
+        assert study.definition.n_lists == 30
+        for _ in range(30):
+            start_participant(study, language="en")
+    people = _realised(app)
+    assert sorted(p["list_id"] for p in people.values()) == list(range(30))
+    cells = Counter((u, tuple(conds)) for p in people.values() for u, conds in p["trials"].values())
+    assert len(cells) == N_TRIALS * 6 and set(cells.values()) == {5}
+    app.extensions["study_db"].engine.dispose()

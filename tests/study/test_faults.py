@@ -200,6 +200,8 @@ class TcpProxy:
     def down(self) -> None:
         with self.lock:
             if self.listener is not None:
+                # shutdown wakes the thread blocked in accept(); close alone would let it take one more
+                self.listener.shutdown(socket.SHUT_RDWR)
                 self.listener.close()
                 self.listener = None
             for s in self.sockets:

@@ -407,3 +407,19 @@ def test_database_failure_on_save_is_a_503_to_retry_and_stores_nothing(app, monk
     assert row_counts(app) == before
     monkeypatch.setattr(participant, "write_transaction", real)
     assert w.submit(0, {"answers": answers(5), "response_time_ms": 10}).json["status"] == "saved"
+
+
+def test_session_cookie_is_secure_httponly_and_lax_outside_testing(tmp_path, monkeypatch):
+    from study import create_app
+
+    monkeypatch.delenv("STUDY_SESSION_COOKIE_SECURE", raising=False)
+    served = create_app({"DATABASE_URL": f"sqlite:///{tmp_path / 'c.db'}", "SECRET_KEY": "k"})
+    assert served.config["SESSION_COOKIE_SECURE"] is True
+    assert (
+        served.config["SESSION_COOKIE_HTTPONLY"] is True and served.config["SESSION_COOKIE_SAMESITE"] == "Lax"
+    )
+    monkeypatch.setenv("STUDY_SESSION_COOKIE_SECURE", "0")
+    behind_http = create_app({"DATABASE_URL": f"sqlite:///{tmp_path / 'c.db'}", "SECRET_KEY": "k"})
+    assert behind_http.config["SESSION_COOKIE_SECURE"] is False
+    for a in (served, behind_http):
+        a.extensions["study_db"].engine.dispose()

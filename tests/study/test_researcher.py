@@ -76,6 +76,9 @@ def test_preview_shows_any_arrangement_with_conditions_and_stores_nothing(app):
             "response_time_ms": 5}  # fmt: skip
     saved = client.post(config["submit_url"], json=body, headers=AUTH | {"X-CSRFToken": config["csrf_token"]})
     assert saved.status_code == 200 and saved.json["status"] == "preview_not_stored"
+    events = {"events": [{"type": "play", "t_client_ms": 1.0, "audio_time_s": 0.0}]}
+    assert client.post(config["events_url"], json=events, headers=AUTH).status_code == 204
+    assert client.post(config["events_url"], json=events).status_code == 401
     assert client.get("/researcher/preview/utt_9999/0", headers=AUTH).status_code == 404
     assert client.get("/researcher/preview/utt_0003/6", headers=AUTH).status_code == 404
 
