@@ -53,9 +53,23 @@ $(DEMO)/stimuli/manifest.json: $(DEMO)/runs/bilstm/best.pt
 		--out $(DEMO)/stimuli --force
 	$(PY) -m generator check-stimuli $(DEMO)/stimuli
 
-demo: setup $(DEMO)/stimuli/manifest.json
-	@echo "checkpoint and loss curve: $(DEMO)/runs/bilstm/ (best.pt, config.json, loss.png)"
-	$(MAKE) --no-print-directory serve STUDY_STIMULI_DIR=$(DEMO)/stimuli
+# The analysis on a simulated export (20 participants, the paper's design) until people have taken the study
+$(DEMO)/report/report.md: | python-env
+	$(PY) -m analysis.simulate $(DEMO)/simulated-ratings.csv --participants 20 --seed 0
+	$(PY) analysis/report.py $(DEMO)/simulated-ratings.csv --out $(DEMO)/report
+
+demo: setup $(DEMO)/stimuli/manifest.json $(DEMO)/report/report.md
+	@echo
+	@echo "demo corpus (synthetic):  $(DEMO)/corpus   (python -m generator dataset-info $(DEMO)/corpus)"
+	@echo "checkpoint, loss curve:   $(DEMO)/runs/bilstm/best.pt, $(DEMO)/runs/bilstm/loss.png"
+	@echo "stimuli and manifest:     $(DEMO)/stimuli/manifest.json"
+	@echo "analysis of a SIMULATED export: $(DEMO)/report/report.html"
+	@mkdir -p $(DEMO)
+	@test -s $(DEMO)/researcher-password || \
+		(umask 077; $(PY) -c 'import secrets; print(secrets.token_urlsafe(12))' > $(DEMO)/researcher-password)
+	@echo "researcher password (user researcher), kept in $(DEMO)/researcher-password: $$(cat $(DEMO)/researcher-password)"
+	@STUDY_DATABASE_URL=sqlite:///$(CURDIR)/$(DEMO)/study.db STUDY_STIMULI_DIR=$(DEMO)/stimuli \
+		STUDY_RESEARCHER_PASSWORD=$$(cat $(DEMO)/researcher-password) HOST=$(HOST) PORT=$(PORT) bash scripts/serve.sh
 
 serve: setup
 	HOST=$(HOST) PORT=$(PORT) bash scripts/serve.sh

@@ -9,9 +9,6 @@ import numpy as np
 import pandas as pd
 import pytest
 
-# the session fixture of the demo corpus and its tiny checkpoint, shared with the stimulus tests
-from test_stimuli import demo_run  # noqa: F401
-
 from generator import evaluate as ev
 
 EXPECTED_COLUMNS = [
@@ -21,12 +18,12 @@ EXPECTED_COLUMNS = [
 
 
 @pytest.fixture(scope="module")
-def table(demo_run) -> pd.DataFrame:  # noqa: F811
+def table(demo_run) -> pd.DataFrame:
     corpus, checkpoint = demo_run
     return ev.evaluate([checkpoint], corpus, progress=False)
 
 
-def test_one_row_per_system_with_the_documented_columns(table, demo_run):  # noqa: F811
+def test_one_row_per_system_with_the_documented_columns(table, demo_run):
     assert list(table.columns) == EXPECTED_COLUMNS
     run_name = demo_run[1].parent.name
     assert list(table["system"]) == [run_name, "mismatched", "mean_pose", "ground_truth"]
@@ -60,7 +57,7 @@ def test_reference_systems_behave_as_their_definitions_say(table):
     assert 0 < mismatched["geodesic_deg"] <= 180
 
 
-def test_cli_writes_csv_markdown_and_config(table, demo_run, tmp_path, capsys, monkeypatch):  # noqa: F811
+def test_cli_writes_csv_markdown_and_config(table, demo_run, tmp_path, capsys, monkeypatch):
     from generator.__main__ import main
 
     corpus, checkpoint = demo_run
@@ -84,7 +81,7 @@ def test_cli_writes_csv_markdown_and_config(table, demo_run, tmp_path, capsys, m
     assert "mean_pose" in capsys.readouterr().out
 
 
-def test_cli_reports_a_missing_checkpoint(demo_run, tmp_path, capsys):  # noqa: F811
+def test_cli_reports_a_missing_checkpoint(demo_run, tmp_path, capsys):
     from generator.__main__ import main
 
     corpus, _ = demo_run

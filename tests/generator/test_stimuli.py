@@ -6,7 +6,6 @@ import json
 import logging
 import re
 import shutil
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -163,51 +162,6 @@ EXPECTED_STIMULUS_KEYS = {
     "n_frames",
     "donor",
 }
-
-
-def _link_dataset(src: Path, dst: Path, split) -> Path:
-    """A dataset folder of symlinks to src's files, with its own split.json (only names in the split)."""
-    from generator.dataset import save_split
-
-    for sub, ext in (("speech", "wav"), ("motion", "bvh")):
-        (dst / sub).mkdir(parents=True)
-        for name in (*split.test, *split.train, *split.val):
-            (dst / sub / f"{name}.{ext}").symlink_to(src / sub / f"{name}.{ext}")
-    save_split(dst, split)
-    return dst
-
-
-@pytest.fixture(scope="session")
-def demo_run(tmp_path_factory) -> tuple[Path, Path]:
-    """The demo corpus and a valid checkpoint on its skeleton: the demo preset with 16 units trained for one
-    epoch on 3 of the corpus's training utterances (a full epoch costs minutes on these CPUs; the predicted
-    condition only needs a working model). The checkpoint records the corpus's own test set."""
-    from generator.dataset import Split, load_split
-    from generator.democorpus import write_demo_corpus
-    from generator.presets import get_preset
-    from generator.train import train
-
-    root = tmp_path_factory.mktemp("demo")
-    corpus = root / "corpus"
-    write_demo_corpus(corpus)
-    split = load_split(corpus)
-    few = Split(config=split.config, test=split.test, train=split.train[:3], val=split.val[:1])
-    small = _link_dataset(corpus, root / "small", few)
-    base = get_preset("demo")
-    preset = replace(base, name="tiny", model=replace(base.model, hidden_units=16),
-                     train=replace(base.train, epochs=1))  # fmt: skip
-    result = train(small, preset, root / "run", seed=0, progress=False)
-    return corpus, result.best_path
-
-
-@pytest.fixture(scope="module")
-def stimulus_set(demo_run, tmp_path_factory) -> tuple[Path, dict]:
-    corpus, checkpoint = demo_run
-    out = tmp_path_factory.mktemp("stimuli") / "set"
-    manifest = stimuli.make_stimuli(
-        corpus, checkpoint, out, StimuliConfig(study_id="demo-test"), progress=False
-    )
-    return out, manifest
 
 
 def _flip_byte(path: Path) -> None:
@@ -420,7 +374,7 @@ def test_fewer_held_out_utterances_than_asked(demo_run, tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def test_no_donor_long_enough(demo_run, tmp_path):
+def test_no_donor_long_enough(demo_run, link_dataset, tmp_path):
     from generator.dataset import Split, load_split
 
     corpus, checkpoint = demo_run
@@ -432,7 +386,7 @@ def test_no_donor_long_enough(demo_run, tmp_path):
     moved = Split(
         split.config, split.test, tuple(sorted(set(split.train) | set(split.val) - {keep_val})), (keep_val,)
     )
-    data = _link_dataset(corpus, tmp_path / "data", moved)
+    data = link_dataset(corpus, tmp_path / "data", moved)
     with pytest.raises(StimuliError, match=f"no donor long enough for {longest}"):
         stimuli.make_stimuli(data, checkpoint, tmp_path / "out", StimuliConfig(study_id="x"), progress=False)
     assert not (tmp_path / "out").exists()
@@ -460,7 +414,7 @@ def test_checkpoint_on_another_skeleton(demo_run, tmp_path):
         stimuli.make_stimuli(data, checkpoint, tmp_path / "out", StimuliConfig(study_id="x"), progress=False)
 
 
-def test_checkpoint_trained_on_another_split(demo_run, tmp_path):
+def test_checkpoint_trained_on_another_split(demo_run, link_dataset, tmp_path):
     from generator.dataset import Split, load_split
 
     corpus, checkpoint = demo_run
@@ -474,7 +428,7 @@ def test_checkpoint_trained_on_another_split(demo_run, tmp_path):
         tuple(sorted(set(split.train) - {trained} | {swapped})),
         split.val,
     )
-    data = _link_dataset(corpus, tmp_path / "data", other)
+    data = link_dataset(corpus, tmp_path / "data", other)
     with pytest.raises(
         StimuliError, match=rf"trained or validated on held-out utterance\(s\) \['{trained}'\]"
     ):

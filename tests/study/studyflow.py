@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Callable
 
 from sqlalchemy import func, select
 
@@ -130,8 +131,15 @@ class Walker:
         assert r.status_code == 302, r.text
         return r.headers["Location"]
 
-    def complete(self, *, rating: int = 4, checks: dict[str, int] | None = None) -> str:
-        """Walk every step to the end page; `checks` gives the attention-check answers (default: right)."""
+    def complete(
+        self,
+        *,
+        rating: int = 4,
+        checks: dict[str, int] | None = None,
+        answers_for: Callable[[int], dict] | None = None,
+    ) -> str:
+        """Walk every step to the end page; `checks` gives the attention-check answers (default: right);
+        `answers_for(trial_index)` the trial's 9 answers (default: all `rating`)."""
         checks = checks if checks is not None else {"AC1": 2, "AC2": 6}
         loc = self.start() if "participant" not in self._session() else "/p/"
         for _ in range(100):
@@ -144,7 +152,10 @@ class Walker:
                 config = self.open_trial(index)
                 r = self.client.post(
                     config["submit_url"],
-                    json={"answers": answers(rating), "response_time_ms": 2500},
+                    json={
+                        "answers": answers_for(index) if answers_for else answers(rating),
+                        "response_time_ms": 2500,
+                    },
                     headers={"X-CSRFToken": config["csrf_token"]},
                 )
                 assert r.status_code == 200, r.text

@@ -53,7 +53,7 @@ def test_trial_page_follows_the_contract_and_hides_conditions(app):
     assert config["submit_url"] == "/p/trial/0" and config["events_url"] == "/p/trial/0/events"
     assert len(config["motion_urls"]) == 3 and config["prefetch"] is not None
     assert set(config["text"]) == {"playing", "play_again", "listen_to_end", "saving", "save_failed_retrying",
-                                   "answer_all", "audio_blocked"}  # fmt: skip
+                                   "answer_all", "audio_blocked", "load_failed"}  # fmt: skip
     motion = w.client.get(config["motion_urls"][1])
     assert motion.status_code == 200 and motion.text.startswith("HIERARCHY")
     assert motion.headers["Cache-Control"] == "private, max-age=3600"
