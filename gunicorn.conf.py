@@ -1,8 +1,8 @@
-"""gunicorn settings of the study app (`gunicorn -c gunicorn.conf.py study.wsgi:app`, run by scripts/serve.sh).
+"""gunicorn settings of the study app: `gunicorn -c gunicorn.conf.py study.wsgi:app`, run by scripts/serve.sh.
 
 Everything comes from the environment, so one file serves a laptop and a production host (docs/deploy.md):
-STUDY_BIND (or HOST and PORT), STUDY_WORKERS, STUDY_THREADS, STUDY_TIMEOUT_S, STUDY_ACCESS_LOG, STUDY_LOG_LEVEL,
-STUDY_FORWARDED_ALLOW_IPS.
+STUDY_BIND (or HOST and PORT), STUDY_WORKERS, STUDY_THREADS, STUDY_TIMEOUT_S, STUDY_ACCESS_LOG,
+STUDY_LOG_LEVEL, STUDY_FORWARDED_ALLOW_IPS.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ def _int_env(name: str, default: int, *, minimum: int) -> int:
     return value
 
 
-bind = os.environ.get("STUDY_BIND") or f"{os.environ.get('HOST', '127.0.0.1')}:{os.environ.get('PORT', '5000')}"
+_host, _port = os.environ.get("HOST", "127.0.0.1"), os.environ.get("PORT", "5000")
+bind = os.environ.get("STUDY_BIND") or f"{_host}:{_port}"
 # Processes for the CPU-bound Python work, threads to overlap each process's waits on the database
 workers = _int_env("STUDY_WORKERS", 2 * _cores() + 1, minimum=1)
 worker_class = "gthread"
@@ -40,7 +41,7 @@ graceful_timeout = 20
 keepalive = 5
 # Headers the reverse proxy sets are trusted from these addresses only (nginx on the same host by default)
 forwarded_allow_ips = os.environ.get("STUDY_FORWARDED_ALLOW_IPS", "127.0.0.1,::1")
-# the workers' heartbeat files on a RAM disk: a slow or full disk must not make the master kill healthy workers
+# the workers' heartbeat files on a RAM disk: a slow or full disk must not get healthy workers killed
 worker_tmp_dir = "/dev/shm" if os.path.isdir("/dev/shm") else None
 
 accesslog = os.environ.get("STUDY_ACCESS_LOG", "-")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import math
+import re
 import secrets
 import wave
 from dataclasses import dataclass
@@ -54,6 +55,7 @@ MAX_PARAM_LENGTH = 200
 BEEP_SR = 16000
 BEEP_S, GAP_S, BEEP_HZ = 0.18, 0.42, 660.0
 MINUTES_PER_TRIAL = 1.2
+MEDIA_TOKEN_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
 class ParticipantError(ValueError):
@@ -165,12 +167,23 @@ def _apply_exclusion(session: Session, participant: Participant, definition: Stu
 # ---------------------------------------------------------------- entry and consent
 
 
+def json_body(*, force: bool = False) -> object:
+    """The request's JSON (None when it is not JSON); nesting too deep to parse is bad input, not a 500."""
+    try:
+        return request.get_json(silent=True, force=force)
+    except RecursionError:
+        raise ParticipantError(400, "bad_request", "the JSON body is nested too deeply") from None
+
+
 def _recruitment_params(source) -> dict[str, str | None]:
     params = {}
     for name in RECRUITMENT_PARAMS:
         value = (source.get(name) or "").strip()
         if len(value) > MAX_PARAM_LENGTH:
             raise ParticipantError(400, "bad_request", f"{name}: longer than {MAX_PARAM_LENGTH} characters")
+        if any(ord(c) < 32 or ord(c) == 127 for c in value):
+            # a NUL cannot even be queried in PostgreSQL; no recruitment id contains control characters
+            raise ParticipantError(400, "bad_request", f"{name}: contains control characters")
         params[name] = value or None
     return params
 
@@ -493,7 +506,7 @@ def trial_submit(trial_index: int):
     """Store a trial's answers in one transaction; an identical resubmission changes nothing."""
     study = _study()
     d = study.definition
-    answers, response_time_ms = validate_answers(request.get_json(silent=True), d.question_ids)
+    answers, response_time_ms = validate_answers(json_body(), d.question_ids)
     with write_transaction() as session:
         participant = _participant(session, study, for_update=True)
         now = utcnow()
@@ -568,7 +581,7 @@ def _validate_events(body: object) -> list[dict]:
 @bp.post("/p/trial/<int:trial_index>/events")
 def trial_events(trial_index: int):
     """Log playback events; the CSRF token comes as X-CSRFToken or, from sendBeacon, as a body field."""
-    body = request.get_json(silent=True, force=True)
+    body = json_body(force=True)
     token = request.headers.get("X-CSRFToken") or (body.get("csrf_token") if isinstance(body, dict) else None)
     try:
         validate_csrf(token)
@@ -681,6 +694,8 @@ def send_stimulus(folder: Path, rel_path: str, mimetype: str) -> Response:
 @bp.get("/m/<token>")
 def media(token: str):
     """A trial's audio or motion file by its opaque token, only for the session that owns it."""
+    if not MEDIA_TOKEN_RE.fullmatch(token):
+        abort(404)  # not a token the app hands out (secrets.token_urlsafe): no query for it
     study = _study()
     session = get_session()
     participant = _participant(session, study)

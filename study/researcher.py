@@ -18,7 +18,7 @@ from study.design import ARRANGEMENTS, POSITIONS
 from study.export import export_rows, write_csv
 from study.i18n import TRIAL_TEXT_KEYS, t
 from study.models import AttentionResponse, Participant, Stimulus, Trial, Utterance, utcnow
-from study.participant import as_utc, render_trial, send_stimulus, validate_answers
+from study.participant import as_utc, json_body, render_trial, send_stimulus, validate_answers
 
 bp = Blueprint("researcher", __name__, url_prefix="/researcher")
 
@@ -150,7 +150,7 @@ def preview(utterance_id: str, arrangement: int):
 @bp.post("/preview/submit")
 def preview_submit():
     study = _study_or_404()
-    validate_answers(request.get_json(silent=True), study.definition.question_ids)
+    validate_answers(json_body(), study.definition.question_ids)
     return jsonify({"status": "preview_not_stored", "next_url": url_for("researcher.dashboard")})
 
 

@@ -1,4 +1,4 @@
-"""The production entry point of the study app: `gunicorn -c gunicorn.conf.py study.wsgi:app` (scripts/serve.sh).
+"""The production entry point of the study app: `gunicorn -c gunicorn.conf.py study.wsgi:app`, from serve.sh.
 
 Builds the app from the STUDY_* environment and refuses to start without what serving participants needs.
 """

@@ -15,6 +15,7 @@ import shutil
 import threading
 import uuid
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -316,22 +317,37 @@ def runner(app):
 class LiveServer:
     url: str  # e.g. http://127.0.0.1:54321
     app: object  # the Flask app, for reading the database or the export in the test
+    stimuli_dir: Path  # the stimulus folder it serves
 
 
-@pytest.fixture(scope="module")
-def live_server(tmp_path_factory: pytest.TempPathFactory, stimuli_dir: Path) -> Iterator[LiveServer]:
-    """The app over file SQLite, served on 127.0.0.1:<free port> by werkzeug in a background thread."""
-    db = tmp_path_factory.mktemp("live") / "study.db"
-    app = make_app(f"sqlite:///{db}", stimuli_dir)
+@contextmanager
+def serving(app, stimuli_dir: Path) -> Iterator[LiveServer]:
+    """`app` served on 127.0.0.1:<free port> by werkzeug in a background thread while the block runs."""
     server = make_server("127.0.0.1", 0, app, threaded=True)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
     try:
-        yield LiveServer(url=f"http://127.0.0.1:{server.server_port}", app=app)
+        yield LiveServer(url=f"http://127.0.0.1:{server.server_port}", app=app, stimuli_dir=stimuli_dir)
     finally:
         server.shutdown()
         thread.join(timeout=5)
         app.extensions["study_db"].engine.dispose()
+
+
+@pytest.fixture(scope="module")
+def live_server(tmp_path_factory: pytest.TempPathFactory, stimuli_dir: Path) -> Iterator[LiveServer]:
+    """The app over file SQLite with the fixture stimuli, served on 127.0.0.1."""
+    db = tmp_path_factory.mktemp("live") / "study.db"
+    with serving(make_app(f"sqlite:///{db}", stimuli_dir), stimuli_dir) as live:
+        yield live
+
+
+@pytest.fixture(scope="module")
+def demo_live_server(tmp_path_factory: pytest.TempPathFactory, stimulus_set) -> Iterator[LiveServer]:
+    """The app with the generator's own stimuli of the demo corpus (tests/conftest.py `stimulus_set`)."""
+    db = tmp_path_factory.mktemp("demo-live") / "study.db"
+    with serving(make_app(f"sqlite:///{db}", stimulus_set[0]), stimulus_set[0]) as live:
+        yield live
 
 
 CSRF_RE = re.compile(r'name="csrf_token"[^>]*value="([^"]+)"')

@@ -500,8 +500,11 @@ def hold_and_shoot(
 
 
 def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
-    browser, live_server, stimuli_dir: Path, tmp_path: Path
+    browser, demo_live_server, tmp_path: Path
 ) -> None:
+    """A whole session on the generator's stimuli for the demo corpus (51 joints with fingers, 60 fps)."""
+    live_server = demo_live_server
+    stimuli_dir = live_server.stimuli_dir
     ARTIFACTS.mkdir(exist_ok=True)
     manifest = json.loads((stimuli_dir / "manifest.json").read_text())
     duration_s = {u["utterance"]: u["duration_s"] for u in manifest["utterances"]}

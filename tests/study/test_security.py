@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import base64
 import html
+import importlib
 import json
 import re
+import sys
 
 import pytest
 from flask import Flask
@@ -345,16 +347,16 @@ def test_submissions_touch_only_the_sessions_own_trials(app):
 
 
 def test_production_config_sets_secure_cookies_and_headers(monkeypatch, tmp_path, stimuli_dir):
-    """The app as gunicorn builds it (study.wsgi) marks its cookie Secure, HttpOnly and SameSite=Lax."""
-    from study import wsgi
-
+    """The app as gunicorn imports it (study.wsgi:app) marks its cookie Secure, HttpOnly and SameSite=Lax."""
     monkeypatch.delenv("STUDY_SESSION_COOKIE_SECURE", raising=False)
     monkeypatch.setenv("STUDY_DATABASE_URL", f"sqlite:///{tmp_path / 'prod.db'}")
     monkeypatch.delenv("STUDY_SECRET_KEY", raising=False)
-    with pytest.raises(wsgi.WSGIConfigError, match="STUDY_SECRET_KEY"):
-        wsgi.build_app()
+    monkeypatch.delitem(sys.modules, "study.wsgi", raising=False)
+    with pytest.raises(ValueError, match="STUDY_SECRET_KEY is not set"):
+        importlib.import_module("study.wsgi")  # gunicorn fails to boot, saying why
     monkeypatch.setenv("STUDY_SECRET_KEY", "k" * 64)
-    app = wsgi.build_app()
+    monkeypatch.delitem(sys.modules, "study.wsgi", raising=False)
+    app = importlib.import_module("study.wsgi").app
     assert not app.debug and not app.testing
     with app.app_context():
         from study.db import init_db
