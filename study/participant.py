@@ -207,6 +207,34 @@ def _render_entry(
     )
 
 
+def _returning_participant(study, params: dict[str, str | None]) -> Participant | None:
+    """The participant who already started with this recruitment id, if any (they resume their own session);
+    the same id from another SESSION_ID is refused: one participation per id and study."""
+    if params["PROLIFIC_PID"] is None:
+        return None
+    existing = (
+        get_session()
+        .scalars(
+            select(Participant).where(
+                Participant.study_pk == study.pk, Participant.recruitment_id == params["PROLIFIC_PID"]
+            )
+        )
+        .one_or_none()
+    )
+    if existing is not None:
+        g.lang = existing.language
+        if existing.recruitment_session_id != params["SESSION_ID"]:
+            raise ParticipantError(409, "already_done", "this recruitment id took part in another session")
+    return existing
+
+
+def _resume_as(participant: Participant):
+    cookie.clear()
+    cookie["participant"] = participant.public_id
+    cookie.permanent = True
+    return redirect(url_for("participant.resume"))
+
+
 @bp.get("/")
 def entry():
     study = _study()
@@ -214,23 +242,10 @@ def entry():
     g.lang = choose_language(d.languages, d.language, d.default_language)
     params = _recruitment_params(request.args)
     session = get_session()
-    if params["PROLIFIC_PID"] is not None:
-        existing = session.scalars(
-            select(Participant).where(
-                Participant.study_pk == study.pk, Participant.recruitment_id == params["PROLIFIC_PID"]
-            )
-        ).one_or_none()
-        if existing is not None:
-            g.lang = existing.language
-            if existing.recruitment_session_id != params["SESSION_ID"]:
-                raise ParticipantError(
-                    409, "already_done", "this recruitment id took part in another session"
-                )
-            cookie.clear()
-            cookie["participant"] = existing.public_id
-            cookie.permanent = True
-            return redirect(url_for("participant.resume"))
-    elif isinstance(cookie.get("participant"), str):
+    existing = _returning_participant(study, params)
+    if existing is not None:
+        return _resume_as(existing)
+    if params["PROLIFIC_PID"] is None and isinstance(cookie.get("participant"), str):
         found = session.scalars(
             select(Participant.id).where(
                 Participant.public_id == cookie["participant"], Participant.study_pk == study.pk
@@ -263,6 +278,10 @@ def consent():
             min_height=d.min_screen_height_px,
         )
         return _render_entry(study, params, error=message, status=400)
+    # a retried POST whose first answer was lost, or a second tab consenting: resume, never a second start
+    existing = _returning_participant(study, params)
+    if existing is not None:
+        return _resume_as(existing)
     try:
         public_id = start_participant(
             study,
@@ -278,7 +297,11 @@ def consent():
         raise ParticipantError(409, exc.code, str(exc)) from None
     except IntegrityError:
         # the unique (study, recruitment id) key caught a second tab starting at the same instant
-        raise ParticipantError(409, "already_done", "this recruitment id already took part") from None
+        get_session().rollback()
+        existing = _returning_participant(study, params)
+        if existing is None:
+            raise
+        return _resume_as(existing)
     cookie.clear()
     cookie["participant"] = public_id
     cookie.permanent = True

@@ -285,6 +285,26 @@ def test_prolific_id_takes_part_once_and_resumes_its_own_session(app):
         assert p.recruitment_id == "5f1a2b3c" and p.public_id != "5f1a2b3c"
 
 
+def test_a_retried_consent_resumes_the_participant_it_started(app):
+    """The first POST /consent was stored but its answer lost: the browser's retry resumes, never a 409."""
+    ids = {"PROLIFIC_PID": "60aa01", "STUDY_ID": "st", "SESSION_ID": "se1"}
+    first = Walker(app, **ids)
+    first.start()
+    # the retry from a jar that never got the lost response's cookie (its form came from a bare entry page)
+    retry = app.test_client()
+    form = {"csrf_token": csrf(retry.get("/").text), "consent": "yes", "screen_width": 1280}
+    r = retry.post("/consent", data=form | {"screen_height": 800} | ids)
+    assert r.status_code == 302 and r.headers["Location"] == "/p/"
+    with retry.session_transaction() as sess:
+        assert sess["participant"] == first.public_id()
+    assert row_counts(app)["participants"] == 1
+    # from another session id the same recruitment id is still refused
+    other = Walker(app, **(ids | {"SESSION_ID": "se2"}))
+    page = other.client.get("/", query_string=other.params)
+    assert page.status_code == 409
+    assert row_counts(app)["participants"] == 1
+
+
 def test_events_are_logged_with_header_or_body_token(app):
     w = _at_first_trial(app)
     config = w.open_trial(0)
