@@ -475,6 +475,37 @@ def _split_data(examples, joints, orders, rep, norm: Normaliser | None):
     return data, norm
 
 
+def _checkpoint_fields(
+    preset: Preset,
+    skeleton: Skeleton,
+    joints: Sequence[int],
+    *,
+    norm: Normaliser,
+    template: np.ndarray,
+    seed: int,
+    dataset: str | None,
+    split: dict[str, list[str]],
+    mean_pose_deg2: float,
+) -> dict[str, Any]:
+    """What every checkpoint holds besides the weights: the run's configuration, data and decoding."""
+    return {
+        "format": CHECKPOINT_FORMAT,
+        "format_version": CHECKPOINT_VERSION,
+        "preset": preset.to_dict(),
+        "seed": seed,
+        "dataset": dataset,
+        "split": split,
+        "normaliser": norm.to_dict(),
+        "skeleton": skeleton_to_dict(skeleton),
+        "predicted_joints": [skeleton.names[j] for j in joints],
+        "excluded_joints": [n for n in skeleton.names if preset.target.excludes(n)],
+        "template_values": torch.as_tensor(template),
+        "frame_time_s": 1.0 / preset.features.fps,
+        "n_out": len(joints) * preset.target.width,
+        "mean_pose_val_euler_deg2": mean_pose_deg2,
+    }
+
+
 def train(
     dataset_dir: str | Path,
     preset: Preset,
@@ -595,22 +626,17 @@ def _train(
         torch.set_rng_state(resumed["rng"]["torch"])
         shuffle.set_state(resumed["rng"]["shuffle"])
 
-    base = {
-        "format": CHECKPOINT_FORMAT,
-        "format_version": CHECKPOINT_VERSION,
-        "preset": preset.to_dict(),
-        "seed": seed,
-        "dataset": str(dataset_dir.resolve()),
-        "split": {"train": list(split.train), "val": list(split.val), "test": list(split.test)},
-        "normaliser": norm.to_dict(),
-        "skeleton": skeleton_to_dict(skeleton),
-        "predicted_joints": [skeleton.names[j] for j in joints],
-        "excluded_joints": [n for n in skeleton.names if preset.target.excludes(n)],
-        "template_values": torch.as_tensor(template),
-        "frame_time_s": 1.0 / preset.features.fps,
-        "n_out": len(joints) * preset.target.width,
-        "mean_pose_val_euler_deg2": mean_pose_deg2,
-    }
+    base = _checkpoint_fields(
+        preset,
+        skeleton,
+        joints,
+        norm=norm,
+        template=template,
+        seed=seed,
+        dataset=str(dataset_dir.resolve()),
+        split={"train": list(split.train), "val": list(split.val), "test": list(split.test)},
+        mean_pose_deg2=mean_pose_deg2,
+    )
     config = {k: v for k, v in base.items() if k not in {"normaliser", "template_values", "skeleton"}}
     config["device"] = str(device)
     (out_dir / "config.json").write_text(json.dumps(config, indent=2) + "\n")
@@ -716,25 +742,18 @@ def untrained_checkpoint(
             f"template_values has shape {template.shape}, the skeleton has {skeleton.n_channels} channels"
         )
     norm = Normaliser(torch.zeros(n_mfcc), torch.ones(n_mfcc), torch.zeros(n_out), torch.ones(n_out))
-    return {
-        "format": CHECKPOINT_FORMAT,
-        "format_version": CHECKPOINT_VERSION,
-        "preset": preset.to_dict(),
-        "seed": seed,
-        "dataset": None,
-        "split": {"train": [], "val": [], "test": []},
-        "normaliser": norm.to_dict(),
-        "skeleton": skeleton_to_dict(skeleton),
-        "predicted_joints": [skeleton.names[j] for j in joints],
-        "excluded_joints": [n for n in skeleton.names if preset.target.excludes(n)],
-        "template_values": torch.as_tensor(template),
-        "frame_time_s": 1.0 / preset.features.fps,
-        "n_out": n_out,
-        "mean_pose_val_euler_deg2": math.nan,
-        "model_state": model.state_dict(),
-        "epoch": 0,
-        "history": [],
-    }
+    fields = _checkpoint_fields(
+        preset,
+        skeleton,
+        joints,
+        norm=norm,
+        template=template,
+        seed=seed,
+        dataset=None,
+        split={"train": [], "val": [], "test": []},
+        mean_pose_deg2=math.nan,
+    )
+    return fields | {"model_state": model.state_dict(), "epoch": 0, "history": []}
 
 
 # --------------------------------------------------------------------------------------------------------
