@@ -3,17 +3,12 @@
 // exists once the server has stored the last answer).
 "use strict";
 
-(function consentForm() {
-  const form = document.getElementById("consent-form");
-  if (!form) return;
-  const minWidth = Number(form.dataset.minWidth);
-  const minHeight = Number(form.dataset.minHeight);
-  const warning = document.getElementById("screen-warning");
+// Keeps `warning` shown while the window is below the minimum size; `measured(width, height)` hears every size.
+function watchWindowSize(warning, minWidth, minHeight, measured) {
   function update() {
     const width = window.innerWidth;
     const height = window.innerHeight;
-    form.elements.screen_width.value = String(width);
-    form.elements.screen_height.value = String(height);
+    measured(width, height);
     const small = width < minWidth || height < minHeight;
     warning.hidden = !small;
     if (small) {
@@ -22,25 +17,29 @@
   }
   update();
   window.addEventListener("resize", update);
+  return update;
+}
+
+(function consentForm() {
+  const form = document.getElementById("consent-form");
+  if (!form) return;
+  const warning = document.getElementById("screen-warning");
+  const update = watchWindowSize(
+    warning,
+    Number(form.dataset.minWidth),
+    Number(form.dataset.minHeight),
+    (width, height) => {
+      form.elements.screen_width.value = String(width);
+      form.elements.screen_height.value = String(height);
+    },
+  );
   form.addEventListener("submit", update);
 })();
 
 (function trialScreenWarning() {
   const warning = document.getElementById("screen-warning");
   if (!warning || document.getElementById("consent-form")) return;
-  const minWidth = Number(warning.dataset.minWidth);
-  const minHeight = Number(warning.dataset.minHeight);
-  function update() {
-    const width = window.innerWidth;
-    const height = window.innerHeight;
-    const small = width < minWidth || height < minHeight;
-    warning.hidden = !small;
-    if (small) {
-      warning.textContent = warning.dataset.text.replace("{width}", width).replace("{height}", height);
-    }
-  }
-  update();
-  window.addEventListener("resize", update);
+  watchWindowSize(warning, Number(warning.dataset.minWidth), Number(warning.dataset.minHeight), () => {});
 })();
 
 (function soundCheck() {
