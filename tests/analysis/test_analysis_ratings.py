@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from pg_server import ADMIN_DSN, skip_unless_reachable
 from sqlalchemy import create_engine, text
 
 from analysis.ratings import EXPORT_COLUMNS, RatingsError, read_ratings, read_ratings_db, validate_ratings
@@ -211,11 +212,8 @@ def test_a_database_without_the_view_is_a_clear_error(tmp_path):
 @pytest.mark.postgres
 def test_reads_the_view_from_postgresql(export):
     psycopg = pytest.importorskip("psycopg")
-    admin = "host=127.0.0.1 port=5432 user=postgres dbname=postgres"
-    try:
-        conn = psycopg.connect(admin, autocommit=True, connect_timeout=3)
-    except psycopg.OperationalError as exc:
-        pytest.skip(f"PostgreSQL on 127.0.0.1:5432 is unreachable: {exc}")
+    skip_unless_reachable()
+    conn = psycopg.connect(ADMIN_DSN, autocommit=True, connect_timeout=3)
     name = f"analysis_test_{uuid.uuid4().hex[:10]}"
     conn.execute(f"CREATE DATABASE {name}")
     url = f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"

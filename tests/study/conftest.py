@@ -187,23 +187,13 @@ def stimuli_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
-def _postgres_reachable() -> str | None:
-    """None when the server answers, else the reason it cannot be used."""
-    try:
-        import psycopg
-
-        with psycopg.connect("host=127.0.0.1 port=5432 user=postgres dbname=postgres", connect_timeout=2):
-            return None
-    except Exception as exc:  # any failure to connect is a reason to skip, stated
-        return f"PostgreSQL on 127.0.0.1:5432 is unreachable ({type(exc).__name__}: {exc})"
-
-
 @pytest.fixture(scope="session")
 def postgres_url() -> Iterator[str]:
     """A fresh PostgreSQL database for this test session, dropped at the end; skips when no server answers."""
-    reason = _postgres_reachable()
-    if reason:
-        pytest.skip(reason)
+    # imported here: bench/load.py loads this file outside pytest to reuse write_stimulus_folder
+    from pg_server import skip_unless_reachable
+
+    skip_unless_reachable()
     import sqlalchemy as sa
 
     name = f"study_test_{uuid.uuid4().hex[:12]}"

@@ -20,6 +20,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+from pg_server import HOST, PORT, skip_unless_reachable
 from sqlalchemy import create_engine, event, make_url, select
 from studyflow import Walker, answers, row_counts
 
@@ -32,7 +33,6 @@ from study.manifest import load_stimuli
 from study.models import Participant, Rating, Trial
 
 REPO = Path(__file__).resolve().parents[2]
-PG_HOST, PG_PORT = "127.0.0.1", 5432
 
 
 def _load_bench():
@@ -48,18 +48,10 @@ def _load_bench():
 bench = _load_bench()
 
 
-def _postgres_or_skip() -> None:
-    try:
-        with socket.create_connection((PG_HOST, PG_PORT), timeout=2):
-            pass
-    except OSError as exc:
-        pytest.skip(f"PostgreSQL on {PG_HOST}:{PG_PORT} is unreachable ({exc})")
-
-
 @contextmanager
 def fresh_database(kind: str, tmp_path: Path) -> Iterator[str]:
     if kind == "postgres":
-        _postgres_or_skip()
+        skip_unless_reachable()
     with bench.database(kind, tmp_path) as url:
         yield url
 
@@ -252,7 +244,7 @@ def _postgres_app(tmp_path, stimuli_dir, *, via_proxy: bool):
     with fresh_database("postgres", tmp_path) as url:
         proxy = None
         if via_proxy:
-            proxy = TcpProxy((PG_HOST, PG_PORT))
+            proxy = TcpProxy((HOST, PORT))
             proxy.up()
             parsed = make_url(url)
             url = parsed.set(port=proxy.port).render_as_string(hide_password=False)

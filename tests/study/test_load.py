@@ -6,30 +6,22 @@ PostgreSQL, think times compressed, then its check from the database. Latency is
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from pg_server import skip_unless_reachable
 
 REPO = Path(__file__).resolve().parents[2]
 N_PARTICIPANTS = 50
-
-
-def _postgres_or_skip() -> None:
-    try:
-        with socket.create_connection(("127.0.0.1", 5432), timeout=2):
-            pass
-    except OSError as exc:
-        pytest.skip(f"PostgreSQL on 127.0.0.1:5432 is unreachable ({exc})")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["sqlite", "postgres"])
 def test_short_load_run_loses_and_duplicates_nothing(kind, tmp_path):
     if kind == "postgres":
-        _postgres_or_skip()
+        skip_unless_reachable()
     out = tmp_path / "load.json"
     run = subprocess.run(
         [
