@@ -42,21 +42,21 @@ lint: python-env
 
 # ---- the demo: each step is a file target, so a second `make demo` redoes only what changed ----
 $(DEMO)/corpus/split.json: | python-env
-	$(PY) -m generator demo-corpus $(DEMO)/corpus
+	$(PY) -m generator demo-corpus -o $(DEMO)/corpus
 	$(PY) -m generator dataset-info $(DEMO)/corpus
 
 $(DEMO)/runs/bilstm/best.pt: $(DEMO)/corpus/split.json
-	$(PY) -m generator train $(DEMO)/corpus --preset demo --out $(DEMO)/runs/bilstm
+	$(PY) -m generator train $(DEMO)/corpus --preset demo -o $(DEMO)/runs/bilstm
 
 $(DEMO)/stimuli/manifest.json: $(DEMO)/runs/bilstm/best.pt
-	$(PY) -m generator stimuli --dataset $(DEMO)/corpus --checkpoint $(DEMO)/runs/bilstm/best.pt \
-		--out $(DEMO)/stimuli --force
+	$(PY) -m generator stimuli $(DEMO)/corpus --checkpoint $(DEMO)/runs/bilstm/best.pt \
+		-o $(DEMO)/stimuli --force
 	$(PY) -m generator check-stimuli $(DEMO)/stimuli
 
 # The analysis on a simulated export (20 participants, the paper's design) until people have taken the study
 $(DEMO)/report/report.md: | python-env
-	$(PY) -m analysis.simulate $(DEMO)/simulated-ratings.csv --participants 20 --seed 0
-	$(PY) analysis/report.py $(DEMO)/simulated-ratings.csv --out $(DEMO)/report
+	$(PY) -m analysis simulate $(DEMO)/simulated-ratings.csv --participants 20 --seed 0
+	$(PY) analysis/report.py $(DEMO)/simulated-ratings.csv -o $(DEMO)/report
 
 demo: setup $(DEMO)/stimuli/manifest.json $(DEMO)/report/report.md
 	@echo
@@ -75,12 +75,11 @@ serve: setup
 	HOST=$(HOST) PORT=$(PORT) bash scripts/serve.sh
 
 bench: setup
-	@# -P: a bench script named like a package (bench/analysis.py) must not shadow it
-	$(PY) -P bench/bvh.py
-	$(PY) -P bench/inference.py
-	$(PY) -P bench/train.py
-	$(PY) -P bench/analysis.py
-	$(PY) -P bench/load.py
+	$(PY) -m bench.bvh
+	$(PY) -m bench.inference
+	$(PY) -m bench.train
+	$(PY) -m bench.analysis
+	$(PY) -m bench.load
 
 clean:
 	rm -rf $(DEMO) .pytest_cache test-artifacts

@@ -1,11 +1,12 @@
 """Benchmark: BVH parse time, forward-kinematics time and peak memory of generator.bvh vs pybvh and bvhio.
 
-`python bench/bvh.py [--minutes 5] [--out bench/out/bvh.json]` writes a synthetic 51-joint humanoid BVH
-(60 fps, ZXY rotations, smooth random motion) to a temporary folder, then times each library in its own
-subprocess: wall and CPU time of parse and of FK (all joints, all frames), best of --repeats, imports
-excluded; peak memory is the subprocess's ru_maxrss. It checks that the libraries' joint positions agree.
-bvhio takes minutes per minute of motion: it parses and poses a --bvhio-seconds prefix of the same motion
-instead, and its times are scaled linearly to the full length (its memory is for the prefix only).
+`python -m bench.bvh [--minutes 5] [--out bench/out/bvh.json]` writes a synthetic 51-joint humanoid BVH
+(the demo corpus's skeleton, 60 fps, ZXY rotations, smooth random motion) to a temporary folder, then times
+each library in its own subprocess: wall and CPU time of parse and of FK (all joints, all frames), best of
+--repeats, imports excluded; peak memory is the subprocess's ru_maxrss. It checks that the libraries' joint
+positions agree. bvhio takes minutes per minute of motion: it parses and poses a --bvhio-seconds prefix of
+the same motion instead, and its times are scaled linearly to the full length (its memory is for the prefix
+only).
 """
 
 from __future__ import annotations
@@ -19,69 +20,26 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-# name, parent, offset (cm), End Site offset or None: a 51-joint humanoid with three-segment fingers.
-_SPINE = [
-    ("Hips", None, (0.0, 95.0, 0.0), None),
-    ("Spine", "Hips", (0.0, 9.0, -0.5), None),
-    ("Spine1", "Spine", (0.0, 23.0, 0.5), None),
-    ("Neck", "Spine1", (0.0, 15.0, 1.0), None),
-    ("Head", "Neck", (0.0, 9.0, 1.5), (0.0, 17.0, 0.0)),
-]
-_FINGERS = {"Thumb": (2.0, -1.5, 2.0), "Index": (8.5, 0.0, 2.0), "Middle": (9.0, 0.0, 0.5),
-            "Ring": (8.5, 0.0, -1.0), "Pinky": (7.5, 0.0, -2.5)}  # fmt: skip
-
-
-def humanoid() -> list[tuple[str, str | None, tuple[float, float, float], tuple[float, float, float] | None]]:
-    """The 51 joints in depth-first order (every parent before its children)."""
-    joints = list(_SPINE)
-    for side, s in (("Left", 1.0), ("Right", -1.0)):
-        joints += [
-            (f"{side}Shoulder", "Spine1", (s * 3.0, 12.0, 0.0), None),
-            (f"{side}Arm", f"{side}Shoulder", (s * 14.0, 0.0, 0.0), None),
-            (f"{side}ForeArm", f"{side}Arm", (s * 28.0, 0.0, 0.0), None),
-            (f"{side}Hand", f"{side}ForeArm", (s * 25.0, 0.0, 0.0), None),
-        ]
-        for finger, (x, y, z) in _FINGERS.items():
-            base = f"{side}Hand{finger}"
-            joints += [
-                (f"{base}1", f"{side}Hand", (s * x, y, z), None),
-                (f"{base}2", f"{base}1", (s * 3.5, 0.0, 0.0), None),
-                (f"{base}3", f"{base}2", (s * 2.5, 0.0, 0.0), (s * 2.0, 0.0, 0.0)),
-            ]
-    for side, s in (("Left", 1.0), ("Right", -1.0)):
-        joints += [
-            (f"{side}UpLeg", "Hips", (s * 9.0, -5.0, 0.0), None),
-            (f"{side}Leg", f"{side}UpLeg", (0.0, -42.0, 0.0), None),
-            (f"{side}Foot", f"{side}Leg", (0.0, -41.0, -1.0), None),
-            (f"{side}ToeBase", f"{side}Foot", (0.0, -7.0, 12.0), (0.0, 0.0, 5.0)),
-        ]
-    return joints
+# The generator is imported inside the functions that need it: a worker subprocess imports only the library
+# it times, so that the peak memory it reports is that library's alone.
 
 
 def synthetic_motion(*, minutes: float, fps: float, seed: int):
-    """A Motion on the humanoid: each angle a sum of 4 random sinusoids (0.05-2 Hz); the root drifts."""
-    from generator.bvh import Motion, Skeleton
+    """A Motion on the demo corpus's 51-joint humanoid (root 6 channels, ZXY everywhere): each angle a sum of
+    4 random sinusoids (0.05-2 Hz); the root drifts."""
+    from generator.bvh import Motion
+    from generator.democorpus import demo_skeleton
 
-    joints = humanoid()
-    names = [j[0] for j in joints]
-    rot = ("Zrotation", "Xrotation", "Yrotation")
-    skeleton = Skeleton(
-        names=tuple(names),
-        parents=np.array([-1 if p is None else names.index(p) for _, p, _, _ in joints]),
-        offsets=np.array([o for _, _, o, _ in joints]),
-        channels=tuple(
-            (("Xposition", "Yposition", "Zposition") + rot) if p is None else rot for _, p, _, _ in joints
-        ),
-        end_sites=tuple(None if e is None else np.array(e) for *_, e in joints),
-    )
+    skeleton = demo_skeleton()
     rng = np.random.default_rng(seed)
     n_frames = round(minutes * 60 * fps)
     t = np.arange(n_frames) / fps  # (F,)
-    n_rot = 3 * len(joints)
+    n_rot = 3 * skeleton.n_joints
     freq_hz = rng.uniform(0.05, 2.0, (4, n_rot))
     amp_deg = rng.uniform(2.0, 25.0, (4, n_rot))
     phase = rng.uniform(0, 2 * np.pi, (4, n_rot))
@@ -99,15 +57,13 @@ def _rss_mb() -> float:
 
 
 def _library(lib: str, path: str):
-    """(parse(), fk(parsed) -> (positions (F, J, 3), joint names)) for one library."""
+    """(parse(), fk(parsed) -> (positions (F, J, 3), joint names)) for one library, imported here."""
     if lib == "ours":
         from generator.bvh import read_bvh
         from generator.kinematics import forward_kinematics
 
         return (lambda: read_bvh(path)), (lambda m: (forward_kinematics(m), list(m.skeleton.names)))
     if lib == "pybvh":
-        import warnings
-
         import pybvh
 
         def parse():
@@ -156,8 +112,8 @@ def _worker(lib: str, path: str, positions_out: str, repeats: int) -> dict:
 
 
 def _run_worker(lib: str, path: Path, positions: Path, repeats: int) -> dict:
-    cmd = [sys.executable, __file__, "--worker", lib, "--file", str(path), "--positions", str(positions),
-           "--repeats", str(repeats)]  # fmt: skip
+    cmd = [sys.executable, "-m", "bench.bvh", "--worker", lib, "--file", str(path), "--positions",
+           str(positions), "--repeats", str(repeats)]  # fmt: skip
     done = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         return {"library": lib, "error": (done.stderr.strip().splitlines() or ["failed"])[-1]}

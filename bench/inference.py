@@ -1,6 +1,6 @@
 """Inference cost of `generate`: seconds of compute per second of audio, paper preset, untrained weights.
 
-    python bench/inference.py [--seconds 60] [--long-minutes 10] [--device cpu]
+    python -m bench.inference [--seconds 60] [--long-minutes 10] [--device cpu]
                               [--out bench/out/inference.json]
 
 Each measurement runs in a fresh child process (interpreter start and imports excluded from the timing) on
@@ -19,20 +19,20 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+import torch
+
+from generator import audio as audio_mod
+from generator.bvh import write_bvh
+from generator.checkpoint import load_checkpoint, untrained_checkpoint
+from generator.democorpus import DemoConfig, demo_skeleton, synthesize
+from generator.infer import POSTPROCESS, generate_motion, predict
+from generator.presets import get_preset
+
 TARGET_S_PER_S = 0.02  # issue 3: inference <= 0.02 s of compute per second of audio on the 2-core machine
 
 
 def _measure(seconds: float, device: str, postprocess: str, repeats: int) -> dict[str, float]:
-    import numpy as np
-    import torch
-
-    from generator import audio as audio_mod
-    from generator.bvh import write_bvh
-    from generator.democorpus import DemoConfig, demo_skeleton, synthesize
-    from generator.infer import generate_motion, load_checkpoint, predict
-    from generator.presets import get_preset
-    from generator.train import untrained_checkpoint
-
     preset = get_preset("paper")
     skeleton = demo_skeleton()
     cfg = DemoConfig()
@@ -85,7 +85,7 @@ def _measure(seconds: float, device: str, postprocess: str, repeats: int) -> dic
 
 
 def _child(seconds: float, device: str, postprocess: str, repeats: int) -> dict[str, float]:
-    cmd = [sys.executable, __file__, "--child", str(seconds), "--device", device]
+    cmd = [sys.executable, "-m", "bench.inference", "--child", str(seconds), "--device", device]
     cmd += ["--postprocess", postprocess, "--repeats", str(repeats)]
     done = subprocess.run(cmd, check=True, capture_output=True, text=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -96,7 +96,7 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--long-minutes", type=float, default=10.0, help="0 skips the long-audio run")
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--postprocess", default="paper", choices=("paper", "savgol", "none"))
+    parser.add_argument("--postprocess", default="paper", choices=POSTPROCESS)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, default=Path("bench/out/inference.json"))
     parser.add_argument("--child", type=float, help=argparse.SUPPRESS)

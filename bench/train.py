@@ -1,6 +1,6 @@
 """Training throughput of the gesture network in frames per second: forward, backward and Adam step.
 
-    python bench/train.py [--preset paper] [--device cpu|cuda] [--batches 6] [--batch-size 8]
+    python -m bench.train [--preset paper] [--device cpu|cuda] [--batches 6] [--batch-size 8]
                           [--utterance-s 5] [--threads N] [--out bench/out/train-DEVICE.json]
 
 Batches of synthetic normalised MFCC frames and targets (51 joints, the paper's skeleton size) with
@@ -20,7 +20,7 @@ import torch
 
 from generator.model import GestureNet, frame_mask
 from generator.presets import PRESETS, get_preset
-from generator.train import choose_device, cpu_threads
+from generator.runtime import choose_device, cpu_threads
 
 N_JOINTS = 51
 

@@ -10,13 +10,13 @@ import logging
 import math
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import soundfile as sf
 
-if TYPE_CHECKING:
-    from generator.bvh import Motion
+from generator.bvh import Motion
+from generator.errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -24,11 +24,11 @@ log = logging.getLogger(__name__)
 _PCM_SUBTYPES = frozenset({"PCM_U8", "PCM_S8", "PCM_16", "PCM_24", "PCM_32", "FLOAT", "DOUBLE"})
 
 
-class AudioError(ValueError):
+class AudioError(InputError):
     """A WAV file that cannot be used as speech input, or a feature configuration that makes no sense."""
 
 
-class AlignmentError(ValueError):
+class AlignmentError(InputError):
     """Audio features and motion of one recording whose lengths differ by more than the stated tolerance."""
 
 
@@ -196,10 +196,17 @@ def load_wav(path: str | Path, *, sr: int) -> np.ndarray:
         raise AudioError(f"{path}: header declares {info.n_samples} samples but none could be read")
     audio = data.mean(axis=1, dtype=np.float32) if data.shape[1] > 1 else data[:, 0]
     if file_sr != sr:
-        import librosa
-
-        audio = librosa.resample(audio, orig_sr=file_sr, target_sr=sr, res_type="soxr_hq")
+        audio = resample(audio, orig_sr=file_sr, sr=sr)
     return np.ascontiguousarray(audio, dtype=np.float32)
+
+
+def resample(audio: np.ndarray, *, orig_sr: int, sr: int) -> np.ndarray:
+    """Mono audio (n_samples,) from orig_sr to sr Hz (soxr, high quality)."""
+    # librosa is imported where it is used: it takes seconds to import, and checking WAV files (dataset-info,
+    # check-stimuli) needs none of it
+    import librosa
+
+    return librosa.resample(audio, orig_sr=orig_sr, target_sr=sr, res_type="soxr_hq")
 
 
 def n_feature_frames(n_samples: int, cfg: FeatureConfig) -> int:
@@ -227,7 +234,7 @@ def n_frames_for_duration(duration_s: float, fps: float) -> int:
 
 def mfcc(audio: np.ndarray, cfg: FeatureConfig) -> np.ndarray:
     """MFCC frames of mono audio at cfg.sr: (n_samples,) -> (T, n_mfcc) float32, T = n_feature_frames."""
-    import librosa
+    import librosa  # where it is used, as in resample()
 
     if audio.ndim != 1:
         raise AudioError(f"mfcc expects mono audio of shape (n_samples,), got shape {audio.shape}")

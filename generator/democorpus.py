@@ -1,6 +1,6 @@
 """The demo corpus: a deterministic, licence-clean synthetic speech + motion dataset in the paper's layout.
 
-`python -m generator demo-corpus DIR` writes what dataset-info, train, stimuli and the study can run on
+`python -m generator demo-corpus -o DIR` writes what dataset-info, train, stimuli and the study can run on
 without real data; SPEECH and MOTION_RULE below say what is in it (both are saved in DIR/demo_corpus.json).
 """
 
@@ -10,7 +10,6 @@ import argparse
 import json
 import logging
 import math
-import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -20,7 +19,9 @@ import soundfile as sf
 from scipy.ndimage import gaussian_filter1d
 
 from generator.bvh import Motion, Skeleton, write_bvh
-from generator.dataset import SplitConfig, make_split, save_split
+from generator.errors import InputError
+from generator.progress import progress_bar
+from generator.split import SplitConfig, make_split, save_split
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +61,7 @@ _F3_HZ = 2500.0
 _FORMANT_BW_HZ = np.array([90.0, 130.0, 200.0])
 
 
-class DemoCorpusError(ValueError):
+class DemoCorpusError(InputError):
     """A bad demo-corpus configuration or an output folder the demo corpus may not write into."""
 
 
@@ -377,7 +378,11 @@ def _durations(cfg: DemoConfig, names: list[str], split_cfg: SplitConfig) -> np.
 
 
 def write_demo_corpus(
-    root: str | Path, cfg: DemoConfig | None = None, *, split_cfg: SplitConfig | None = None
+    root: str | Path,
+    cfg: DemoConfig | None = None,
+    *,
+    split_cfg: SplitConfig | None = None,
+    progress: bool = True,
 ) -> list[str]:
     """Write the demo corpus to `root` (paper layout, split.json, demo_corpus.json); return the names.
 
@@ -396,9 +401,7 @@ def write_demo_corpus(
         old.unlink(missing_ok=True)
     names = [f"utt_{i:04d}" for i in range(cfg.n)]
     durations = _durations(cfg, names, split_cfg)
-    from tqdm import tqdm
-
-    for i, name in enumerate(tqdm(names, desc="demo corpus", unit="utt", disable=not sys.stderr.isatty())):
+    for i, name in enumerate(progress_bar(names, enabled=progress, desc="demo corpus", unit="utt")):
         audio, motion = synthesize(float(durations[i]), cfg=cfg, rng=np.random.default_rng([cfg.seed, 1, i]))
         sf.write(speech_dir / f"{name}.wav", audio, cfg.sr, subtype="PCM_16")
         write_bvh(motion, motion_dir / f"{name}.bvh", precision=4)
@@ -418,8 +421,9 @@ def write_demo_corpus(
 def add_demo_corpus_arguments(parser: argparse.ArgumentParser) -> None:
     defaults = DemoConfig()
     parser.add_argument(
-        "root", metavar="DIR", type=Path, help="output folder (empty, new, or an older demo corpus)"
-    )
+        "-o", "--out", metavar="DIR", type=Path, required=True,
+        help="output folder (empty, new, or an older demo corpus)",
+    )  # fmt: skip
     parser.add_argument(
         "--n", type=int, default=defaults.n, help="number of utterances (default %(default)s)"
     )
@@ -427,14 +431,11 @@ def add_demo_corpus_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--lead-s", type=float, default=defaults.lead_s, help="how far the gesture leads the speech, seconds"
     )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run_demo_corpus(args: argparse.Namespace) -> int:
-    try:
-        cfg = DemoConfig(n=args.n, seed=args.seed, lead_s=args.lead_s)
-        names = write_demo_corpus(args.root, cfg)
-    except DemoCorpusError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(f"wrote {len(names)} utterances to {args.root} (speech/, motion/, split.json, {CONFIG_FILE})")
+    cfg = DemoConfig(n=args.n, seed=args.seed, lead_s=args.lead_s)
+    names = write_demo_corpus(args.out, cfg, progress=not args.no_progress)
+    print(f"wrote {len(names)} utterances to {args.out} (speech/, motion/, split.json, {CONFIG_FILE})")
     return 0

@@ -1,6 +1,7 @@
 """Objective evaluation of checkpoints on a dataset's held-out (split.json test) utterances, beside three
 reference systems: the mismatched-motion control, the training mean pose and the ground truth.
-`python -m generator evaluate CHECKPOINT... --dataset DIR --out DIR` writes metrics.csv and metrics.md.
+`python -m generator evaluate DATA --checkpoint CKPT [--checkpoint CKPT ...] -o DIR` writes metrics.csv,
+metrics.md and evaluate.json.
 """
 
 from __future__ import annotations
@@ -8,16 +9,27 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import librosa
 import numpy as np
 import pandas as pd
 
 from generator import metrics
+from generator.audio import check_wav, load_wav, n_frames_for_duration
+from generator.bvh import OFFSET_ATOL, Motion, read_bvh
+from generator.checkpoint import check_fits, load_checkpoint
+from generator.dataset import find_recordings
+from generator.donors import choose_donors
+from generator.errors import InputError
+from generator.infer import POSTPROCESS, predict_for_audio
+from generator.kinematics import forward_kinematics
+from generator.progress import progress_bar
+from generator.rotations import euler_to_matrix_joints, resample_motion
+from generator.split import load_split
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +52,7 @@ COLUMNS = (
 _COMPARISONS = ("euler_mse_deg2", "geodesic_deg", "ape", "speed_hellinger")
 
 
-class EvaluateError(ValueError):
+class EvaluateError(InputError):
     """A dataset or checkpoint that cannot be evaluated as asked."""
 
 
@@ -65,7 +77,7 @@ class EvalConfig:
     length_tolerance_s: float = 0.05
 
     def __post_init__(self) -> None:
-        if self.postprocess not in ("paper", "savgol", "none"):
+        if self.postprocess not in POSTPROCESS:
             raise EvaluateError(f"postprocess must be paper, savgol or none, got {self.postprocess!r}")
         if self.fps is not None and not self.fps > 0:
             raise EvaluateError(f"fps must be positive, got {self.fps}")
@@ -91,8 +103,6 @@ def audio_onset_times_s(
     Analysed every hop_s (10 ms, the feature rate, rather than librosa's 512 samples), and no two onsets
     closer than min_gap_s: faster than syllables, librosa's default of 30 ms reports one attack twice.
     """
-    import librosa
-
     hop_length = max(1, round(hop_s * sr))
     wait = max(1, round(min_gap_s * sr / hop_length))  # in analysis frames
     y = np.asarray(audio, dtype=np.float32)
@@ -104,7 +114,7 @@ class _Reference:
     """What every system of one held-out utterance is compared with."""
 
     name: str
-    motion: Any  # Motion at the evaluation fps
+    motion: Motion  # at the evaluation fps
     euler: np.ndarray  # (F, J, 3)
     mats: np.ndarray  # (F, J, 3, 3)
     pos: np.ndarray  # (F, J, 3) FK positions
@@ -113,7 +123,7 @@ class _Reference:
     sr: int
 
 
-def _mean_pose(train_motions: Sequence[Any], template: Any) -> Any:
+def _mean_pose(train_motions: Sequence[Motion], template: Motion) -> Motion:
     """One frame: the per-channel mean of the training frames, rotations unwrapped in time first, which is the
     constant pose an MSE-on-Euler model converges to when it ignores its input."""
     rot_cols = template.skeleton.rotation_columns  # (J, 3), -1 where a joint lacks the axis
@@ -130,14 +140,11 @@ def _mean_pose(train_motions: Sequence[Any], template: Any) -> Any:
 def _system_rows(
     name: str,
     kind: str,
-    motions: dict[str, Any],
+    motions: dict[str, Motion],
     refs: Sequence[_Reference],
     cfg: EvalConfig,
     edges: np.ndarray,
 ) -> dict[str, Any]:
-    from generator.kinematics import forward_kinematics
-    from generator.rotations import euler_to_matrix_joints
-
     fps = refs[0].motion.fps
     orders = refs[0].motion.skeleton.rotation_orders
     sums: dict[str, float] = dict.fromkeys(COLUMNS[2:], 0.0)
@@ -214,16 +221,6 @@ def evaluate(
     `ground_truth` (its own jerk, acceleration and beat consistency; comparisons empty). Metrics are pooled
     over all held-out frames (frame-weighted), at the recordings' frame rate unless cfg.fps says otherwise.
     """
-    from tqdm import tqdm
-
-    from generator.audio import check_wav, load_wav, n_frames_for_duration
-    from generator.bvh import read_bvh
-    from generator.dataset import find_recordings, load_split
-    from generator.infer import load_checkpoint
-    from generator.kinematics import forward_kinematics
-    from generator.rotations import euler_to_matrix_joints, resample_motion
-    from generator.stimuli import check_checkpoint, choose_donors, predict_for_audio
-
     cfg = cfg or EvalConfig()
     dataset_dir = Path(dataset_dir)
     checkpoints = [Path(c) for c in checkpoints]
@@ -241,9 +238,9 @@ def evaluate(
 
     display = {n: resample_motion(m, fps) for n, m in recorded.items()}  # name -> Motion at fps
     refs = []
-    for name in tqdm(split.test, desc="ground truth", unit="utt", disable=not progress):
+    for name in progress_bar(split.test, enabled=progress, desc="ground truth", unit="utt"):
         motion = display[name]
-        if diff := skeleton.difference(motion.skeleton, offsets_atol=1e-4):
+        if diff := skeleton.difference(motion.skeleton, offsets_atol=OFFSET_ATOL):
             raise EvaluateError(
                 f"{recordings[name].bvh_path}: skeleton differs from {split.test[0]}'s: {diff}"
             )
@@ -271,12 +268,12 @@ def evaluate(
         )
     edges = np.linspace(0.0, top, cfg.speed_bins + 1)
 
-    systems: list[tuple[str, str, dict[str, Any]]] = []
-    for name, path, gen in zip(_system_names(checkpoints), checkpoints, gens, strict=True):
-        check_checkpoint(gen, skeleton=skeleton, split=split, held_out=split.test, checkpoint=path,
-                         reference=recordings[split.test[0]].bvh_path)  # fmt: skip
+    systems: list[tuple[str, str, dict[str, Motion]]] = []
+    for name, gen in zip(_system_names(checkpoints), gens, strict=True):
+        check_fits(gen, skeleton=skeleton, test=split.test, held_out=split.test,
+                   reference=recordings[split.test[0]].bvh_path)  # fmt: skip
         motions = {}
-        for r in tqdm(refs, desc=name, unit="utt", disable=not progress):
+        for r in progress_bar(refs, enabled=progress, desc=name, unit="utt"):
             n = min(r.motion.n_frames, n_frames_for_duration(r.audio.size / r.sr, fps))
             motions[r.name] = predict_for_audio(
                 gen, r.audio, sr=r.sr, fps=fps, n_frames=n, postprocess=cfg.postprocess
@@ -317,25 +314,19 @@ def to_markdown(table: pd.DataFrame, *, title: str, notes: Sequence[str]) -> str
 
 
 def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "checkpoints", type=Path, nargs="+", metavar="CHECKPOINT", help="runs/NAME/best.pt ..."
-    )
-    parser.add_argument("--dataset", type=Path, required=True, help="dataset folder with its split.json")
-    parser.add_argument("--out", type=Path, required=True, help="folder for metrics.csv, metrics.md")
-    parser.add_argument("--postprocess", choices=("paper", "savgol", "none"), default="paper")
+    parser.add_argument("dataset", type=Path, help="dataset folder with its split.json")
+    parser.add_argument("--checkpoint", dest="checkpoints", type=Path, action="append", required=True,
+                        metavar="CHECKPOINT", help="runs/NAME/best.pt; repeat for more systems")  # fmt: skip
+    parser.add_argument("-o", "--out", type=Path, required=True, help="folder for metrics.csv, metrics.md")
+    parser.add_argument("--postprocess", choices=POSTPROCESS, default="paper")
     parser.add_argument("--seed", type=int, default=0, help="seed of the mismatched control's donors")
     parser.add_argument("--fps", type=float, default=None, help="evaluation fps (default: the recorded one)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    if not logging.getLogger().handlers:
-        logging.basicConfig(level=logging.INFO, format="%(message)s")
-    try:
-        cfg = EvalConfig(postprocess=args.postprocess, seed=args.seed, fps=args.fps)
-        table = evaluate(args.checkpoints, args.dataset, cfg=cfg)
-    except (ValueError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+    cfg = EvalConfig(postprocess=args.postprocess, seed=args.seed, fps=args.fps)
+    table = evaluate(args.checkpoints, args.dataset, cfg=cfg, progress=not args.no_progress)
     args.out.mkdir(parents=True, exist_ok=True)
     table.to_csv(args.out / "metrics.csv", index=False)
     notes = [

@@ -9,31 +9,25 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal, get_args
 
 import numpy as np
 import torch
+from scipy.signal import savgol_filter
 
 from generator import audio as audio_mod
 from generator import rotations
-from generator.bvh import Motion, Skeleton, write_bvh
-from generator.model import GestureNet, frame_mask
-from generator.presets import Preset
-from generator.train import (
-    CHECKPOINT_FORMAT,
-    Normaliser,
-    choose_device,
-    cpu_threads,
-    decode_matrices,
-    matrices_to_euler,
-    skeleton_from_dict,
-)
+from generator.bvh import Motion, write_bvh
+from generator.checkpoint import GestureGenerator, load_checkpoint
+from generator.errors import InputError
+from generator.model import frame_mask
+from generator.runtime import cpu_threads
+from generator.targets import decode_euler, decode_matrices, matrices_to_euler
 
+# the post-processing of predicted motion, by name (the stimuli and the evaluation offer the same choice)
 Postprocess = Literal["paper", "savgol", "none"]
-POSTPROCESS: tuple[str, ...] = ("paper", "savgol", "none")
+POSTPROCESS: tuple[str, ...] = get_args(Postprocess)
 
 # The paper reduces the frame rate of the prediction and slerps back up, without saying to what rate; 10
 # keyframes per second keeps a gesture stroke (~0.3-0.5 s) to 3-5 keyframes and removes frame-to-frame jitter.
@@ -45,64 +39,8 @@ DEFAULT_SAVGOL_POLYORDER = 2
 FRAME_CHUNK = 8192
 
 
-class InferError(ValueError):
-    """A checkpoint, audio input or option that inference cannot use."""
-
-
-@dataclass(frozen=True, eq=False)
-class Generator:
-    """Everything inference needs from a checkpoint: the network (in eval mode) and how to decode it."""
-
-    model: GestureNet
-    preset: Preset
-    normaliser: Normaliser
-    skeleton: Skeleton
-    joints: tuple[int, ...]  # predicted joints, indices into skeleton
-    template: Motion  # one frame: values of every channel the network does not predict
-    device: torch.device
-    checkpoint_path: Path
-    info: dict[str, Any]  # the checkpoint's plain metadata (seed, dataset, split, epoch, history...)
-
-    @property
-    def fps(self) -> float:
-        """The network's frame rate (the feature rate)."""
-        return self.preset.features.fps
-
-    @property
-    def config(self) -> dict[str, Any]:
-        return self.preset.to_dict()
-
-    @property
-    def orders(self) -> list[str]:
-        return [self.skeleton.rotation_order(j) for j in self.joints]
-
-
-def load_checkpoint(path: str | Path, *, device: str | torch.device | None = None) -> Generator:
-    """Read a best.pt / last.pt written by generator/train.py (with torch.load(weights_only=True))."""
-    path = Path(path)
-    if not path.is_file():
-        raise InferError(f"{path}: no such checkpoint")
-    try:
-        ckpt = torch.load(path, weights_only=True, map_location="cpu")
-    except Exception as exc:  # torch raises many types for a file that is not a checkpoint
-        raise InferError(f"{path}: not a readable torch checkpoint: {exc}") from exc
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise InferError(f"{path}: not a generator checkpoint (format {CHECKPOINT_FORMAT!r} expected)")
-    device = choose_device(device)
-    preset = Preset.from_dict(ckpt["preset"])
-    skeleton = skeleton_from_dict(ckpt["skeleton"])
-    joints = tuple(skeleton.joint_index(n) for n in ckpt["predicted_joints"])
-    model = GestureNet(
-        preset.model, n_mfcc=preset.features.n_mfcc, context=preset.features.context, n_out=int(ckpt["n_out"])
-    )
-    model.load_state_dict(ckpt["model_state"])
-    model.to(device).eval()
-    norm = Normaliser.from_dict(ckpt["normaliser"]).to(device)
-    template_values = ckpt["template_values"].numpy().astype(np.float64)[None, :]
-    template = Motion(skeleton, float(ckpt["frame_time_s"]), template_values, source=str(path))
-    skip = {"model_state", "optimizer_state", "normaliser", "template_values", "skeleton", "rng"}
-    info = {k: v for k, v in ckpt.items() if k not in skip}
-    return Generator(model, preset, norm, skeleton, joints, template, device, path, info)
+class InferError(InputError):
+    """An audio input or option that inference cannot use."""
 
 
 def _mono(samples: np.ndarray) -> np.ndarray:
@@ -118,12 +56,12 @@ def _mono(samples: np.ndarray) -> np.ndarray:
     return a
 
 
-def predict(gen: Generator, features: np.ndarray, *, threads: int | None = None) -> np.ndarray:
+def predict(gen: GestureGenerator, features: np.ndarray, *, threads: int | None = None) -> np.ndarray:
     """MFCC frames (T, n_mfcc) -> de-normalised network output (T, n_out), whole utterance in one pass.
 
     The per-frame layers run on overlapping stretches of FRAME_CHUNK frames (exact: each frame sees its own
     2C+1 inputs), the recurrent layer on the whole sequence, so memory grows with T only by (T, H) tensors.
-    `threads`: torch threads on CPU (default 1, see train.cpu_threads).
+    `threads`: torch threads on CPU (default 1, see runtime.cpu_threads).
     """
     model, norm, C = gen.model, gen.normaliser, gen.preset.features.context
     x = (torch.as_tensor(features, dtype=torch.float32, device=gen.device) - norm.input_mean) / norm.input_std
@@ -175,8 +113,6 @@ def _savgol(m: np.ndarray, fps: float, window_s: float, polyorder: int) -> np.nd
     The window is the odd frame count nearest window_s * fps, shortened to the sequence; too short a
     sequence for the polynomial (<= polyorder frames) is returned unchanged.
     """
-    from scipy.signal import savgol_filter
-
     F = m.shape[0]
     window = min(2 * int(round(window_s * fps / 2)) + 1, F if F % 2 else F - 1)
     if window <= polyorder:
@@ -186,7 +122,7 @@ def _savgol(m: np.ndarray, fps: float, window_s: float, polyorder: int) -> np.nd
 
 
 def generate_motion(
-    gen: Generator,
+    gen: GestureGenerator,
     audio: np.ndarray,
     *,
     sr: int,
@@ -211,9 +147,7 @@ def generate_motion(
     cfg = gen.preset.features
     samples = _mono(audio)
     if sr != cfg.sr:
-        import librosa
-
-        samples = librosa.resample(samples, orig_sr=sr, target_sr=cfg.sr, res_type="soxr_hq")
+        samples = audio_mod.resample(samples, orig_sr=sr, sr=cfg.sr)
     features = audio_mod.mfcc(samples, cfg)  # (T, n_mfcc)
     y = predict(gen, features)  # (T, n_out)
     orders = gen.orders
@@ -221,10 +155,7 @@ def generate_motion(
     T = y.shape[0]
     euler = np.repeat(gen.template.rotations_deg(), T, axis=0)  # (T, J, 3)
     if postprocess == "none":
-        if rep == "euler":
-            euler[:, list(gen.joints)] = y.reshape(T, len(orders), 3)
-        else:
-            euler[:, list(gen.joints)] = matrices_to_euler(decode_matrices(y, orders, rep), orders)
+        euler[:, list(gen.joints)] = decode_euler(y, orders, rep)
     else:
         if postprocess == "paper":  # only the keyframes need decoding
             keys = keyframe_indices(T, cfg.fps, keyframe_fps)
@@ -239,13 +170,29 @@ def generate_motion(
     return motion
 
 
+def predict_for_audio(
+    gen: GestureGenerator, audio: np.ndarray, *, sr: int, fps: float, n_frames: int, postprocess: Postprocess
+) -> Motion:
+    """The model's motion for `audio`, exactly n_frames long at fps (a stimulus, a system under evaluation).
+
+    The network's last frame is the last whole feature hop, up to one hop before the audio ends, and
+    resampling to fps floors once more; so the audio is given a tail of silence of one hop plus two display
+    frames, and the prediction is cut at the audio's frame count.
+    """
+    tail = np.zeros(int(np.ceil((gen.preset.features.hop_s + 2.0 / fps) * sr)), dtype=np.float32)
+    motion = generate_motion(gen, np.concatenate([audio, tail]), sr=sr, fps=fps, postprocess=postprocess)
+    if motion.n_frames < n_frames:
+        raise InferError(f"the model gave {motion.n_frames} frames at {fps:g} fps for audio of {n_frames}")
+    return motion.slice_frames(0, n_frames)
+
+
 # --------------------------------------------------------------------------------------------------------
 # command line
 
 
 def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", type=Path, help="best.pt or last.pt of a training run")
     parser.add_argument("speech", type=Path, help="speech WAV (any sample rate; stereo is mixed down)")
+    parser.add_argument("--checkpoint", type=Path, required=True, help="best.pt or last.pt of a training run")
     parser.add_argument("-o", "--out", type=Path, required=True, help="BVH file to write")
     parser.add_argument("--fps", type=float, help="output frame rate (default: the model's feature rate)")
     parser.add_argument("--postprocess", choices=POSTPROCESS, default="paper", help="default: paper")
@@ -256,17 +203,13 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_generate(args: argparse.Namespace) -> int:
-    try:
-        gen = load_checkpoint(args.checkpoint, device=args.device)
-        samples = audio_mod.load_wav(args.speech, sr=gen.preset.features.sr)
-        motion = generate_motion(
-            gen, samples, sr=gen.preset.features.sr, fps=args.fps, postprocess=args.postprocess,
-            keyframe_fps=args.keyframe_fps,
-        )  # fmt: skip
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        write_bvh(motion, args.out)
-    except ValueError as exc:  # every module's error type (InferError, AudioError, BVHError...) is one
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    gen = load_checkpoint(args.checkpoint, device=args.device)
+    samples = audio_mod.load_wav(args.speech, sr=gen.preset.features.sr)
+    motion = generate_motion(
+        gen, samples, sr=gen.preset.features.sr, fps=args.fps, postprocess=args.postprocess,
+        keyframe_fps=args.keyframe_fps,
+    )  # fmt: skip
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    write_bvh(motion, args.out)
     print(f"{args.out}: {motion.n_frames} frames at {motion.fps:g} fps ({motion.duration_s:.2f} s)")
     return 0

@@ -1,4 +1,4 @@
-"""Forward kinematics: a Motion's joint (and End Site) positions and rotations in world space.
+"""Forward kinematics: a Motion's joint (and End Site) positions in world space.
 
 Used after bvh.py/rotations.py by the metrics (position error, jerk, acceleration, beat consistency) and the
 stimulus checks. Vectorised over frames and over the joints of one tree depth; the only loop is over depths.
@@ -15,16 +15,13 @@ from generator.bvh import Motion, Skeleton
 from generator.rotations import euler_matrix_components
 
 
-class KinematicsError(ValueError):
-    """Arrays that do not fit the skeleton they are posed on."""
-
-
 class _Plan:
     """The order FK visits joints in: by tree depth; within a depth, joints whose world rotation is needed
-    (children, an End Site, or all rotations wanted), grouped by rotation order, then the rest. Every level,
+    (those with children, or an End Site when End Sites are asked for), grouped by rotation order, then the
+    rest. Every level,
     and every rotation-order group in it, is then one contiguous block of the work arrays."""
 
-    def __init__(self, skeleton: Skeleton, *, all_rotations: bool, end_sites: bool) -> None:
+    def __init__(self, skeleton: Skeleton, *, end_sites: bool) -> None:
         parents = skeleton.parents
         n = skeleton.n_joints
         depth = np.zeros(n, dtype=np.int64)
@@ -34,7 +31,7 @@ class _Plan:
         has_child = np.zeros(n, dtype=bool)
         has_child[parents[parents >= 0]] = True
         self.has_end = np.array([e is not None for e in skeleton.end_sites], dtype=bool)
-        self.turns = np.ones(n, dtype=bool) if all_rotations else has_child | (self.has_end & end_sites)
+        self.turns = has_child | (self.has_end & end_sites)
         orders = skeleton.rotation_orders
         pos_order: list[int] = []
         rot_order: list[int] = []
@@ -119,53 +116,9 @@ def _motion_inputs(motion: Motion, plan: _Plan) -> tuple[Callable[[int, int, str
     return local, translations
 
 
-def forward_kinematics_arrays(
-    skeleton: Skeleton, local_rotations: np.ndarray, translations: np.ndarray, *, end_sites: bool = False
-) -> tuple[np.ndarray, np.ndarray]:
-    """World positions and rotations from per-joint local rotations and translations.
-
-    local_rotations: (F, J, 3, 3), joint j relative to its parent; translations: (F, J, 3), joint j's origin
-    in its parent's frame (the offset, or the position channels that replace it), for a root: in world space.
-    Returns positions (F, J, 3) and rotations (F, J, 3, 3); with end_sites, positions is (F, J + E, 3) with
-    the End Sites appended in joint order (skeleton.end_site_parents).
-    """
-    n_joints = skeleton.n_joints
-    local_rotations = np.asarray(local_rotations, dtype=np.float64)
-    translations = np.asarray(translations, dtype=np.float64)
-    if local_rotations.ndim != 4 or local_rotations.shape[1:] != (n_joints, 3, 3):
-        raise KinematicsError(
-            f"local_rotations has shape {local_rotations.shape}, expected (F, {n_joints}, 3, 3)"
-        )
-    n = local_rotations.shape[0]
-    if translations.shape != (n, n_joints, 3):
-        raise KinematicsError(f"translations has shape {translations.shape}, expected ({n}, {n_joints}, 3)")
-    plan = _Plan(skeleton, all_rotations=True, end_sites=end_sites)
-    comp = local_rotations[:, plan.rot_order].transpose(2, 3, 1, 0)  # (3, 3, R, F)
-
-    def local(r0: int, r1: int, order: str) -> np.ndarray:
-        return comp[:, :, r0:r1]
-
-    pos, rot = _pose(
-        skeleton, plan, local, translations[:, plan.pos_order].transpose(2, 1, 0), end_sites=end_sites
-    )
-    return pos.transpose(2, 1, 0).copy(), rot[:, :, plan.rot_rank].transpose(3, 2, 0, 1)
-
-
-def forward_kinematics_matrices(motion: Motion, *, end_sites: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """World positions (F, J, 3) (or (F, J + E, 3) with end_sites) and world rotations (F, J, 3, 3).
-
-    Each joint's Euler angles in its own order; a position channel (root or not) replaces the joint's offset
-    on that axis for that frame.
-    """
-    plan = _Plan(motion.skeleton, all_rotations=True, end_sites=end_sites)
-    local, translations = _motion_inputs(motion, plan)
-    pos, rot = _pose(motion.skeleton, plan, local, translations, end_sites=end_sites)
-    return pos.transpose(2, 1, 0).copy(), rot[:, :, plan.rot_rank].transpose(3, 2, 0, 1)
-
-
 def forward_kinematics(motion: Motion, *, end_sites: bool = False) -> np.ndarray:
     """World joint positions (F, J, 3) in file units; (F, J + E, 3) with End Sites appended in joint order."""
-    plan = _Plan(motion.skeleton, all_rotations=False, end_sites=end_sites)
+    plan = _Plan(motion.skeleton, end_sites=end_sites)
     local, translations = _motion_inputs(motion, plan)
     pos, _ = _pose(motion.skeleton, plan, local, translations, end_sites=end_sites)
     return pos.transpose(2, 1, 0).copy()

@@ -6,12 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from generator.errors import InputError
 from generator.rotations import geodesic_angle_deg
 
 BEAT_SIGMA_S = 0.1  # docs/motion.md: beat consistency uses sigma = 0.1 s
 
 
-class MetricsError(ValueError):
+class MetricsError(InputError):
     """Arrays a metric cannot be computed on: mismatched shapes, too few frames, empty onsets."""
 
 
@@ -150,13 +151,3 @@ def beat_alignment_scores(
     left = np.clip(right - 1, 0, beats.size - 1)
     d = np.minimum(np.abs(onsets - beats[left]), np.abs(onsets - beats[right]))
     return np.exp(-(d**2) / (2.0 * sigma_s**2))
-
-
-def beat_consistency(
-    onset_times_s: np.ndarray, beat_times_s: np.ndarray, *, sigma_s: float = BEAT_SIGMA_S
-) -> float:
-    """Mean over audio onsets of exp(-d^2 / (2 sigma^2)), d the distance to the nearest motion beat, 0..1."""
-    scores = beat_alignment_scores(onset_times_s, beat_times_s, sigma_s=sigma_s)
-    if scores.size == 0:
-        raise MetricsError("beat_consistency: no audio onsets, the mean over onsets is undefined")
-    return float(scores.mean())

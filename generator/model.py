@@ -34,10 +34,12 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from generator.errors import InputError
+
 Recurrent = Literal["lstm", "rnn"]
 
 
-class ModelError(ValueError):
+class ModelError(InputError):
     """A bad model configuration or input shape."""
 
 

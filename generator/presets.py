@@ -11,8 +11,9 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Literal
 
 from generator.audio import FeatureConfig
-from generator.dataset import SplitConfig
+from generator.errors import InputError
 from generator.model import ModelConfig
+from generator.split import SplitConfig
 
 Representation = Literal["euler", "sixd", "quat"]
 
@@ -24,7 +25,7 @@ REPRESENTATION_WIDTH: dict[str, int] = {"euler": 3, "sixd": 6, "quat": 4}
 LEG_JOINTS_PATTERN = r"(UpLeg|Leg|Thigh|Knee|Shin|Calf|Ankle|Foot|Toe)"
 
 
-class PresetError(ValueError):
+class PresetError(InputError):
     """A bad or unknown preset, or a preset dict that does not describe one."""
 
 

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from generator.bvh import Motion
+from generator.errors import InputError
 
 _AXES = "XYZ"
 # Below this cos(middle angle) an Euler decomposition is in gimbal lock: the first and third axes coincide.
@@ -22,7 +23,7 @@ _GIMBAL_EPS = 1e-9
 _SLERP_DOT_LINEAR = 1.0 - 1e-10
 
 
-class RotationError(ValueError):
+class RotationError(InputError):
     """Bad input to a rotation conversion: unknown order, wrong shape, degenerate vectors."""
 
 
@@ -200,11 +201,6 @@ def matrix_to_quat(m: np.ndarray) -> np.ndarray:
         q[sel] = comp
     q = np.where(q[..., :1] < 0, -q, q)
     return quat_normalize(q)
-
-
-def quat_to_euler(q: np.ndarray, order: str) -> np.ndarray:
-    """(..., 4) quaternions -> (..., 3) degrees in `order` (see matrix_to_euler)."""
-    return matrix_to_euler(quat_to_matrix(q), order)
 
 
 def quat_slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray | float) -> np.ndarray:

@@ -1,5 +1,5 @@
 """Cut long recordings (NAME.wav + NAME.bvh of the same length) into utterances at pauses, before the dataset
-layer: `python -m generator segment SRC DST` writes DST/speech + DST/motion (the paper's layout) and
+layer: `python -m generator segment SRC -o DST` writes DST/speech + DST/motion (the paper's layout) and
 DST/segments.json (where each utterance came from, what was left out). `find_cuts` states the rule.
 """
 
@@ -9,7 +9,6 @@ import argparse
 import json
 import logging
 import math
-import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -17,9 +16,11 @@ from typing import Any
 import numpy as np
 import soundfile as sf
 
-from generator.audio import AudioError, check_wav
-from generator.bvh import BVHError, read_bvh, write_bvh
+from generator.audio import check_wav
+from generator.bvh import read_bvh, write_bvh
 from generator.dataset import DatasetError, find_recordings
+from generator.errors import InputError
+from generator.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -27,7 +28,7 @@ SEGMENTS_FILE = "segments.json"
 _LEVEL_FLOOR_DB = -120.0
 
 
-class SegmentError(ValueError):
+class SegmentError(InputError):
     """A segmentation config, source recording or destination folder that cannot be used."""
 
 
@@ -217,7 +218,9 @@ def segment_recording(
     return records, skipped
 
 
-def segment_dataset(src: str | Path, dst: str | Path, cfg: SegmentConfig) -> dict[str, Any]:
+def segment_dataset(
+    src: str | Path, dst: str | Path, cfg: SegmentConfig, *, progress: bool = True
+) -> dict[str, Any]:
     """Cut every recording of SRC (see dataset.find_recordings for the layouts) into DST; returns what
     segments.json records. DST must be absent or empty."""
     src, dst = Path(src), Path(dst)
@@ -229,11 +232,9 @@ def segment_dataset(src: str | Path, dst: str | Path, cfg: SegmentConfig) -> dic
         raise SegmentError(str(exc)) from exc
     (dst / "speech").mkdir(parents=True, exist_ok=True)
     (dst / "motion").mkdir(parents=True, exist_ok=True)
-    from tqdm import tqdm
-
     utterances: list[dict[str, Any]] = []
     left_out: list[dict[str, Any]] = []
-    for rec in tqdm(recordings, desc="segment", unit="recording", disable=not sys.stderr.isatty()):
+    for rec in progress_bar(recordings, enabled=progress, desc="segment", unit="recording"):
         records, skipped = segment_recording(rec.wav_path, rec.bvh_path, dst, rec.name, cfg)
         utterances += records
         left_out += skipped
@@ -250,7 +251,14 @@ def segment_dataset(src: str | Path, dst: str | Path, cfg: SegmentConfig) -> dic
 def add_segment_arguments(parser: argparse.ArgumentParser) -> None:
     d = SegmentConfig()
     parser.add_argument("src", metavar="SRC", type=Path, help="folder of long NAME.wav + NAME.bvh recordings")
-    parser.add_argument("dst", metavar="DST", type=Path, help="new or empty output folder (paper layout)")
+    parser.add_argument(
+        "-o",
+        "--out",
+        metavar="DST",
+        type=Path,
+        required=True,
+        help="new or empty output folder (paper layout)",
+    )
     parser.add_argument(
         "--min-s", type=float, default=d.min_s, help="shortest utterance (default %(default)s s)"
     )
@@ -267,26 +275,23 @@ def add_segment_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--tolerance-s", type=float, default=d.tolerance_s, help="allowed WAV/BVH length difference"
     )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run_segment(args: argparse.Namespace) -> int:
-    try:
-        cfg = SegmentConfig(
-            min_s=args.min_s,
-            max_s=args.max_s,
-            threshold_db=args.threshold_db,
-            min_pause_s=args.min_pause_s,
-            max_silence_s=args.max_silence_s,
-            tolerance_s=args.tolerance_s,
-        )
-        summary = segment_dataset(args.src, args.dst, cfg)
-    except (SegmentError, AudioError, BVHError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    cfg = SegmentConfig(
+        min_s=args.min_s,
+        max_s=args.max_s,
+        threshold_db=args.threshold_db,
+        min_pause_s=args.min_pause_s,
+        max_silence_s=args.max_silence_s,
+        tolerance_s=args.tolerance_s,
+    )
+    summary = segment_dataset(args.src, args.out, cfg, progress=not args.no_progress)
     total = sum(u["duration_s"] for u in summary["utterances"])
     dropped = sum(c["end_s"] - c["start_s"] for c in summary["left_out"])
     print(
-        f"wrote {len(summary['utterances'])} utterances ({total / 60:.2f} min) to {args.dst}; "
+        f"wrote {len(summary['utterances'])} utterances ({total / 60:.2f} min) to {args.out}; "
         f"left out {dropped:.1f} s of silence or short speech (see {SEGMENTS_FILE})"
     )
     return 0

@@ -39,7 +39,7 @@ flask=("$PY" -m flask --app study)
 if [ -n "${STUDY_STIMULI_DIR:-}" ]; then
     if [ ! -f "$STUDY_STIMULI_DIR/manifest.json" ]; then
         echo "serve: STUDY_STIMULI_DIR=$STUDY_STIMULI_DIR has no manifest.json (make one with python -m generator stimuli)" >&2
-        exit 2
+        exit 1  # bad input, as the flask commands (docs/study.md)
     fi
     "${flask[@]}" load-stimuli "$STUDY_STIMULI_DIR/manifest.json"
 else
@@ -57,7 +57,7 @@ else
     echo "researcher:    $base/researcher/  (user \"researcher\"; set a password first with"
     echo "               STUDY_RESEARCHER_PASSWORD=... or: $PY -m flask --app study set-researcher-password)"
 fi
-echo "export:        $base/researcher/export.csv, or $PY -m flask --app study export ratings.csv"
+echo "export:        $base/researcher/export.csv, or $PY -m flask --app study export -o ratings.csv"
 echo
 
 exec "$PY" -m gunicorn -c "$REPO/gunicorn.conf.py" study.wsgi:app

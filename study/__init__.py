@@ -1,6 +1,6 @@
 """The perceptual study web app (Flask): reads the generator's stimulus manifest, runs counterbalanced trials
 and writes the ratings that `analysis` reads (docs/export.md). `flask --app study run` / gunicorn
-'study:create_app()'.
+'study:create_app()'; the module layout is in docs/study.md.
 """
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ from pathlib import Path
 
 from flask import Flask, abort
 from flask_wtf.csrf import CSRFProtect
+
+from study import cli, db, errors, i18n, participant, researcher
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATABASE_URL = f"sqlite:///{REPO / 'instance' / 'study.db'}"
@@ -62,8 +64,6 @@ def create_app(test_config: dict | None = None) -> Flask:
     if app.config["DATABASE_URL"] == DEFAULT_DATABASE_URL:
         Path(app.instance_path).mkdir(exist_ok=True)  # SQLite creates the file, not its folder
 
-    from study import auth, db, errors, export, i18n, manifest, participant, researcher
-
     db.init_app_db(app)
     csrf.init_app(app)
     app.register_blueprint(participant.bp)
@@ -71,9 +71,8 @@ def create_app(test_config: dict | None = None) -> Flask:
     # sendBeacon cannot set headers: the events route checks the token itself (header or body field)
     csrf.exempt(participant.trial_events)
     csrf.exempt(researcher.preview_events)
-    app.cli.add_command(manifest.load_stimuli_command)
-    app.cli.add_command(export.export_command)
-    app.cli.add_command(auth.set_researcher_password_command)
+    for command in cli.COMMANDS:
+        app.cli.add_command(command)
     errors.register_error_handlers(app)
     app.jinja_env.globals["t"] = i18n.t
 

@@ -1,4 +1,5 @@
-"""Starting a participation: the active study, the least-filled list, the reservation and the realised trials.
+"""Starting a participation in the active study (study/active.py): the least-filled list, the reservation and
+the realised trials.
 
 Allocation is one database transaction (BEGIN IMMEDIATE on SQLite, SELECT ... FOR UPDATE of the study row on
 PostgreSQL), so that several server processes starting participants at once still fill the lists evenly.
@@ -6,19 +7,14 @@ PostgreSQL), so that several server processes starting participants at once stil
 
 from __future__ import annotations
 
-import functools
-import json
 import secrets
-from dataclasses import dataclass
 from datetime import datetime, timedelta
-from pathlib import Path
 
-from flask import current_app
 from sqlalchemy import func, insert, or_, select, update
 from sqlalchemy.orm import Session
 
-from study.db import get_session, write_transaction
-from study.definition import StudyDefinition, definition_from_dict
+from study.active import ActiveStudy
+from study.db import write_transaction
 from study.design import POSITIONS, arrangements, trial_order
 from study.models import Participant, Stimulus, Study, Trial, TrialSlot, Utterance, utcnow
 
@@ -26,38 +22,11 @@ SOUND_CHECK_BEEPS = (2, 3, 4, 5)
 
 
 class AllocationError(ValueError):
-    """A participation that cannot start: no study loaded, or a recruitment id that already took part."""
+    """A participation that cannot start: its recruitment id already took part."""
 
     def __init__(self, message: str, *, code: str) -> None:
         super().__init__(message)
-        self.code = code  # "no_study", "already_done", "expired"
-
-
-@dataclass(frozen=True)
-class ActiveStudy:
-    pk: int
-    study_id: str
-    definition: StudyDefinition
-    stimuli_dir: Path
-
-
-@functools.lru_cache(maxsize=16)
-def _parsed_definition(study_pk: int, definition_sha256: str, source: str, raw: str) -> StudyDefinition:
-    # keyed by the stored hash: a study's definition never changes, so caching it is not mutable process state
-    return definition_from_dict(json.loads(raw), source=source)
-
-
-def active_study(session: Session | None = None) -> ActiveStudy | None:
-    """The study that new participants join, or None before `load-stimuli`."""
-    session = session or get_session()
-    row = session.scalars(select(Study).where(Study.is_active)).one_or_none()
-    if row is None:
-        return None
-    definition = _parsed_definition(
-        row.id, row.definition_sha256, f"definition of study {row.study_id}", json.dumps(row.definition)
-    )
-    folder = current_app.config.get("STIMULI_DIR") or row.stimuli_dir
-    return ActiveStudy(pk=row.id, study_id=row.study_id, definition=definition, stimuli_dir=Path(folder))
+        self.code = code  # the translated message's key: "already_done"
 
 
 def live_filter(now: datetime):

@@ -1,17 +1,15 @@
-"""The researcher's credential: a salted hash in the database (`flask set-researcher-password`) or the
-STUDY_RESEARCHER_PASSWORD environment variable, checked by HTTP Basic authentication on the researcher pages.
+"""The researcher's credential: a salted hash in the database (`flask set-researcher-password`, study/cli.py)
+or the STUDY_RESEARCHER_PASSWORD environment variable, checked by HTTP Basic authentication on the researcher
+pages.
 """
 
 from __future__ import annotations
 
 import functools
 import hmac
-import os
 from collections.abc import Callable
 
-import click
 from flask import Response, current_app, request
-from flask.cli import with_appcontext
 from sqlalchemy import select
 from werkzeug.security import check_password_hash, generate_password_hash
 
@@ -76,18 +74,3 @@ def researcher_required(view: Callable) -> Callable:
         return view(*args, **kwargs)
 
     return wrapped
-
-
-@click.command("set-researcher-password")
-@click.option("--username", default=DEFAULT_USERNAME, show_default=True)
-@with_appcontext
-def set_researcher_password_command(username: str) -> None:
-    """Store the researcher's password (from STUDY_RESEARCHER_PASSWORD, else asked for twice)."""
-    password = os.environ.get("STUDY_RESEARCHER_PASSWORD") or click.prompt(
-        "password", hide_input=True, confirmation_prompt=True
-    )
-    try:
-        set_researcher_password(username, password)
-    except AuthError as exc:
-        raise click.ClickException(str(exc)) from None
-    click.echo(f"stored a salted hash of the password of {username!r}")

@@ -1,4 +1,5 @@
-"""The database connection of the study app: engine per app, one session per request, and `flask init-db`.
+"""The database connection of the study app: engine per app, one session per request, one write transaction
+at a time, and creating the schema (study/schema.py) for `flask init-db`.
 
 SQLite by default (WAL journal and a busy timeout set on every connection; transactions begun explicitly so
 that allocation can take the write lock up front with BEGIN IMMEDIATE), or any SQLAlchemy URL (PostgreSQL via
@@ -11,13 +12,11 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-import click
 from flask import Flask, current_app, g
-from flask.cli import with_appcontext
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
-from study.models import Base
+from study.schema import create_schema
 
 SQLITE_BUSY_TIMEOUT_MS = 15000
 
@@ -67,7 +66,6 @@ def init_app_db(app: Flask) -> None:
     engine = make_engine(app.config["DATABASE_URL"])
     app.extensions["study_db"] = StudyDB(engine, sessionmaker(engine, expire_on_commit=False))
     app.teardown_appcontext(_close_session)
-    app.cli.add_command(init_db_command)
 
 
 def study_db() -> StudyDB:
@@ -109,26 +107,10 @@ def _close_session(_exc: BaseException | None) -> None:
         session.close()
 
 
-def init_db(*, drop: bool = False) -> None:
-    """Create every table and the ratings_export view (idempotent); `drop=True` first removes them all."""
-    from study.export import create_export_view, drop_export_view
-
+def init_db(*, drop: bool = False) -> str:
+    """Create every table and the ratings_export view (idempotent); `drop=True` first removes them all.
+    Returns the database URL without its password, for messages."""
     engine = study_db().engine
     with engine.begin() as conn:
-        if drop:
-            drop_export_view(conn)
-            Base.metadata.drop_all(conn)
-        Base.metadata.create_all(conn)
-        create_export_view(conn)
-
-
-@click.command("init-db")
-@click.option("--drop", is_flag=True, help="drop all tables first (destroys every answer stored)")
-@with_appcontext
-def init_db_command(drop: bool) -> None:
-    """Create the study tables and the ratings_export view."""
-    if drop:
-        click.confirm("This deletes every stored answer. Continue?", abort=True)
-    init_db(drop=drop)
-    url = study_db().engine.url.render_as_string(hide_password=True)
-    click.echo(f"initialised the study database at {url}")
+        create_schema(conn, drop=drop)
+    return engine.url.render_as_string(hide_password=True)

@@ -16,7 +16,10 @@ from study.design import DESIGNS, n_lists
 
 DEFAULT_DEFINITION = Path(__file__).resolve().parent / "definitions" / "paper.json"
 SUPPORTED_LANGUAGES = ("ja", "en")
-SCALE_POINTS = 7
+# The rating scale: the one definition the answer validation, the database constraints and the export's data
+# dictionary read (a later schema version will let a definition choose its own scale)
+SCALE_MIN, SCALE_MAX = 1, 7
+SCALE_POINTS = SCALE_MAX - SCALE_MIN + 1
 SCHEMA_VERSION = 1
 _ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 
@@ -33,7 +36,8 @@ class Question:
 
 @dataclass(frozen=True)
 class AttentionCheck:
-    """An instructed-answer item shown on its own page after `after_n_trials` trials; `answer` is 1..7."""
+    """An instructed-answer item shown on its own page after `after_n_trials` trials; `answer` is on the
+    scale (SCALE_MIN..SCALE_MAX)."""
 
     id: str
     after_n_trials: int
@@ -51,7 +55,7 @@ class StudyDefinition:
     n_trials: int
     design: str
     questions: tuple[Question, ...]
-    scale: dict[str, tuple[str, ...]]  # language -> 7 labels, 1 = strongly disagree
+    scale: dict[str, tuple[str, ...]]  # language -> SCALE_POINTS labels, the first = strongly disagree
     buttons: dict[str, dict[str, str]]  # "play" / "submit" -> language -> label
     attention_checks: tuple[AttentionCheck, ...] = ()
     max_failed_attention_checks: int = 0
@@ -117,8 +121,11 @@ class StudyDefinition:
                     f"attention_checks[{i}].after_n_trials",
                     f"must be in 1..{self.n_trials}, got {c.after_n_trials}",
                 )
-            if not 1 <= c.answer <= SCALE_POINTS:
-                fail(f"attention_checks[{i}].answer", f"must be in 1..{SCALE_POINTS}, got {c.answer}")
+            if not self.scale_min <= c.answer <= self.scale_max:
+                fail(
+                    f"attention_checks[{i}].answer",
+                    f"must be in {self.scale_min}..{self.scale_max}, got {c.answer}",
+                )
             self._check_languages(f"attention_checks[{i}].text", c.text, fail)
         if not 0 <= self.max_failed_attention_checks:
             fail(
@@ -142,6 +149,14 @@ class StudyDefinition:
         missing = [lang for lang in self.languages if not texts.get(lang)]
         if missing:
             fail(field_name, f"has no text for language(s) {missing}")
+
+    @property
+    def scale_min(self) -> int:
+        return SCALE_MIN
+
+    @property
+    def scale_max(self) -> int:
+        return SCALE_MAX
 
     @property
     def question_ids(self) -> tuple[str, ...]:
@@ -281,4 +296,8 @@ def load_definition(path: str | Path = DEFAULT_DEFINITION) -> tuple[StudyDefinit
         raise DefinitionError(f"{path}: no such definition file") from None
     except json.JSONDecodeError as exc:
         raise DefinitionError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+    except UnicodeDecodeError as exc:
+        raise DefinitionError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except OSError as exc:
+        raise DefinitionError(f"{path}: cannot be read ({exc.strerror})") from None
     return definition_from_dict(raw, source=str(path)), raw

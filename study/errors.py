@@ -1,5 +1,6 @@
-"""Error handlers of the study app: a translated page for browsers, `{"error": ...}` for JSON routes, never a
-stack trace; the 500 handler rolls the request's database session back.
+"""Errors of the study app's pages: ParticipantError (what a participant route refuses, with its HTTP status)
+and the handlers that answer every error with a translated page for browsers or `{"error": ...}` for JSON
+routes, never a stack trace; the 500 handler rolls the request's database session back.
 """
 
 from __future__ import annotations
@@ -10,7 +11,6 @@ from sqlalchemy.exc import DBAPIError, IntegrityError
 from werkzeug.exceptions import HTTPException
 
 from study.i18n import t
-from study.participant import ParticipantError
 
 RETRY_AFTER_S = 5  # a brief outage (restart, failover, lock) is over by then; the trial page retries anyway
 HTTP_KEYS = {
@@ -20,6 +20,14 @@ HTTP_KEYS = {
     405: "method_not_allowed",
     413: "too_large",
 }
+
+
+class ParticipantError(ValueError):
+    """A request the participant routes refuse; `status` is the HTTP code and `key` the translated message."""
+
+    def __init__(self, status: int, key: str, detail: str = "") -> None:
+        super().__init__(detail or key)
+        self.status, self.key, self.detail = status, key, detail
 
 
 def _wants_json() -> bool:

@@ -1,7 +1,8 @@
 """The study database: SQLAlchemy 2.0 typed models, the rules that keep answers sound written as constraints.
 
 Loaded stimuli (studies, utterances, stimuli), participants with their list and realised trials, the answers,
-attention-check answers, playback events, and the researcher's credential. Read by study/export.py's view.
+attention-check answers, playback events, and the researcher's credential. The export view over them is in
+study/schema.py; the bounds of the constraints come from their one definition (the scale, the event types).
 """
 
 from __future__ import annotations
@@ -22,11 +23,26 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
-POSITION_CHECK = "position IN ('left', 'centre', 'right')"
+from study.definition import SCALE_MAX, SCALE_MIN
+from study.design import POSITIONS
+from study.payload import EVENT_TYPES
+
+
+def _one_of(column: str, values: tuple[str, ...]) -> str:
+    return f"{column} IN ({', '.join(repr(v) for v in values)})"
+
+
+POSITION_CHECK = _one_of("position", POSITIONS)
+SCALE_CHECK = f"BETWEEN {SCALE_MIN} AND {SCALE_MAX}"
 
 
 def utcnow() -> datetime:
     return datetime.now(UTC)
+
+
+def as_utc(dt: datetime) -> datetime:
+    """A stored time as an aware UTC datetime: SQLite hands back naive ones, everything stored is UTC."""
+    return dt if dt.tzinfo is not None else dt.replace(tzinfo=UTC)
 
 
 class Base(DeclarativeBase):
@@ -178,7 +194,7 @@ class Rating(Base):
     __tablename__ = "ratings"
     __table_args__ = (
         UniqueConstraint("trial_pk", "position", "question"),
-        CheckConstraint("rating BETWEEN 1 AND 7", name="rating_range"),
+        CheckConstraint(f"rating {SCALE_CHECK}", name="rating_range"),
         CheckConstraint(POSITION_CHECK, name="rating_position"),
     )
 
@@ -197,7 +213,7 @@ class AttentionResponse(Base):
     __tablename__ = "attention_responses"
     __table_args__ = (
         UniqueConstraint("participant_pk", "check_id"),
-        CheckConstraint("answer BETWEEN 1 AND 7", name="attention_answer_range"),
+        CheckConstraint(f"answer {SCALE_CHECK}", name="attention_answer_range"),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
@@ -213,13 +229,7 @@ class Event(Base):
     """A playback event reported by the trial page, with the client's and the server's clocks."""
 
     __tablename__ = "events"
-    __table_args__ = (
-        CheckConstraint(
-            "type IN ('play', 'pause', 'ended', 'replay', 'visibility_hidden', 'visibility_visible', "
-            "'load_error')",
-            name="event_type",
-        ),
-    )
+    __table_args__ = (CheckConstraint(_one_of("type", EVENT_TYPES), name="event_type"),)
 
     id: Mapped[int] = mapped_column(primary_key=True)
     trial_pk: Mapped[int] = mapped_column(ForeignKey("trials.id"), index=True)

@@ -8,17 +8,19 @@ import io
 from datetime import datetime
 
 from flask import Blueprint, Response, abort, g, jsonify, render_template, request, url_for
-from flask_wtf.csrf import generate_csrf
 from sqlalchemy import func, select
 
-from study.allocation import ActiveStudy, active_study
+from study.active import ActiveStudy, active_study
 from study.auth import researcher_required
+from study.context import json_body
 from study.db import get_session
+from study.definition import SUPPORTED_LANGUAGES
 from study.design import ARRANGEMENTS, POSITIONS
 from study.export import export_rows, write_csv
-from study.i18n import TRIAL_TEXT_KEYS, t
-from study.models import AttentionResponse, Participant, Stimulus, Trial, Utterance, utcnow
-from study.participant import as_utc, json_body, render_trial, send_stimulus, validate_answers
+from study.media import send_stimulus
+from study.models import AttentionResponse, Participant, Stimulus, Trial, Utterance, as_utc, utcnow
+from study.payload import validate_answers
+from study.trial_page import page_config, render_trial
 
 bp = Blueprint("researcher", __name__, url_prefix="/researcher")
 
@@ -26,7 +28,8 @@ bp = Blueprint("researcher", __name__, url_prefix="/researcher")
 @bp.before_request
 @researcher_required
 def _authenticate() -> None:
-    g.lang = request.args.get("lang", "en") if request.args.get("lang") in ("ja", "en") else "en"
+    lang = request.args.get("lang")
+    g.lang = lang if lang in SUPPORTED_LANGUAGES else "en"
 
 
 def _study_or_404() -> ActiveStudy:
@@ -129,18 +132,15 @@ def preview(utterance_id: str, arrangement: int):
         s.condition: s for s in session.scalars(select(Stimulus).where(Stimulus.utterance_pk == utt.id))
     }
     conditions = [study.definition.conditions[i] for i in ARRANGEMENTS[arrangement]]
-    config = {
-        "trial_index": 0,
-        "n_trials": 1,
-        "audio_url": url_for("researcher.audio", utterance_pk=utt.id),
-        "motion_urls": [url_for("researcher.motion", stimulus_pk=by_condition[c].id) for c in conditions],
-        "prefetch": None,
-        "submit_url": url_for("researcher.preview_submit"),
-        "events_url": url_for("researcher.preview_events"),
-        "csrf_token": generate_csrf(),
-        "lang": g.lang,
-        "text": {key: t(key) for key in TRIAL_TEXT_KEYS},
-    }
+    config = page_config(
+        trial_index=0,
+        n_trials=1,
+        audio_url=url_for("researcher.audio", utterance_pk=utt.id),
+        motion_urls=[url_for("researcher.motion", stimulus_pk=by_condition[c].id) for c in conditions],
+        prefetch=None,
+        submit_url=url_for("researcher.preview_submit"),
+        events_url=url_for("researcher.preview_events"),
+    )
     heading = f"Preview: {utterance_id}, " + " | ".join(
         f"{p}: {c}" for p, c in zip(POSITIONS, conditions, strict=True)
     )
@@ -150,7 +150,8 @@ def preview(utterance_id: str, arrangement: int):
 @bp.post("/preview/submit")
 def preview_submit():
     study = _study_or_404()
-    validate_answers(json_body(), study.definition.question_ids)
+    d = study.definition
+    validate_answers(json_body(), d.question_ids, scale_min=d.scale_min, scale_max=d.scale_max)
     return jsonify({"status": "preview_not_stored", "next_url": url_for("researcher.dashboard")})
 
 

@@ -36,9 +36,13 @@ def shared_audio_dir() -> Path:
 # ----------------------------------- the demo corpus, a tiny checkpoint and its stimuli (generator tests)
 
 
+# The generator is imported inside these fixtures, not at the top: the study and analysis tests, which share
+# this file, then run without loading torch and librosa.
+
+
 def _link_dataset(src: Path, dst: Path, split) -> Path:
     """A dataset folder of symlinks to src's files, with its own split.json (only names in the split)."""
-    from generator.dataset import save_split
+    from generator.split import save_split
 
     for sub, ext in (("speech", "wav"), ("motion", "bvh")):
         (dst / sub).mkdir(parents=True)
@@ -59,14 +63,14 @@ def demo_run(tmp_path_factory) -> tuple[Path, Path]:
     """The demo corpus and a valid checkpoint on its skeleton: the demo preset with 16 units trained for one
     epoch on 3 of the corpus's training utterances (a full epoch costs minutes on these CPUs; the predicted
     condition only needs a working model). The checkpoint records the corpus's own test set."""
-    from generator.dataset import Split, load_split
     from generator.democorpus import write_demo_corpus
     from generator.presets import get_preset
+    from generator.split import Split, load_split
     from generator.train import train
 
     root = tmp_path_factory.mktemp("demo")
     corpus = root / "corpus"
-    write_demo_corpus(corpus)
+    write_demo_corpus(corpus, progress=False)
     split = load_split(corpus)
     few = Split(config=split.config, test=split.test, train=split.train[:3], val=split.val[:1])
     small = _link_dataset(corpus, root / "small", few)
@@ -81,12 +85,9 @@ def demo_run(tmp_path_factory) -> tuple[Path, Path]:
 def stimulus_set(demo_run, tmp_path_factory) -> tuple[Path, dict]:
     """The 15 x 3 stimuli and manifest of the demo corpus with `demo_run`'s checkpoint (tests copy the folder
     before they change anything in it)."""
-    from generator import stimuli
-    from generator.stimuli import StimuliConfig
+    from generator.stimuli import StimuliConfig, make_stimuli
 
     corpus, checkpoint = demo_run
     out = tmp_path_factory.mktemp("stimuli") / "set"
-    manifest = stimuli.make_stimuli(
-        corpus, checkpoint, out, StimuliConfig(study_id="demo-test"), progress=False
-    )
+    manifest = make_stimuli(corpus, checkpoint, out, StimuliConfig(study_id="demo-test"), progress=False)
     return out, manifest

@@ -1,25 +1,257 @@
-"""The file contracts between the three packages: the columns each side uses are the documented ones."""
+"""The file contracts between the three packages (contracts/): the docs say what the schema files say, both
+sides use the contract's columns and rules, every fixture manifest is valid, and every rule of the manifest
+refuses what it should with a message naming the field.
+"""
 
 from __future__ import annotations
 
+import copy
+import json
 import re
 from pathlib import Path
 
+import pytest
+
+import contracts
 from analysis import ratings as analysis_ratings
+from contracts.manifest import DURATION_ATOL_S
+from contracts.validation import load_schema
 from study import export as study_export
+from study.definition import SCALE_MAX, SCALE_MIN, load_definition
+from study.schema import RATINGS_EXPORT_VIEW
+from study.testing import write_stimulus_folder
 
 REPO = Path(__file__).resolve().parents[1]
+DOCS = REPO / "docs"
 
 
-def _documented_columns() -> tuple[str, ...]:
-    """Column names from the table of docs/export.md, in order."""
-    text = (REPO / "docs" / "export.md").read_text(encoding="utf-8")
-    return tuple(re.findall(r"^\| `([a-z_]+)` \|", text, flags=re.MULTILINE))
+# ---------------------------------------------------------------- the docs and the schema files agree
 
 
-def test_export_columns_are_the_documented_ones_on_both_sides():
-    documented = _documented_columns()
-    assert documented[:2] == ("participant_id", "list_id")
-    assert len(documented) == 11
-    assert tuple(study_export.EXPORT_COLUMNS) == documented
-    assert tuple(analysis_ratings.EXPORT_COLUMNS) == documented
+def _doc_table_rows(name: str) -> list[str]:
+    text = (DOCS / name).read_text(encoding="utf-8")
+    return re.findall(r"^\| `[a-z_]+` \|.*\|$", text, flags=re.MULTILINE)
+
+
+def test_the_export_doc_table_is_the_schema():
+    expected = [f"| `{c.name}` | {c.type_text()} | {c.meaning} |" for c in contracts.EXPORT_SPEC]
+    assert _doc_table_rows("export.md") == expected
+    assert "contracts/export.schema.json" in (DOCS / "export.md").read_text(encoding="utf-8")
+
+
+def test_export_columns_are_the_contracts_on_every_side():
+    assert (
+        contracts.EXPORT_COLUMNS[:2] == ("participant_id", "list_id") and len(contracts.EXPORT_COLUMNS) == 11
+    )
+    assert tuple(study_export.EXPORT_COLUMNS) == contracts.EXPORT_COLUMNS
+    assert tuple(analysis_ratings.EXPORT_COLUMNS) == contracts.EXPORT_COLUMNS
+    view_columns = re.findall(r" AS ([a-z_]+)", RATINGS_EXPORT_VIEW.split("FROM")[0])
+    assert tuple(view_columns) == contracts.EXPORT_COLUMNS
+
+
+def test_the_rating_range_is_the_study_definitions_scale():
+    rating = next(c for c in contracts.EXPORT_SPEC if c.name == "rating")
+    assert (rating.minimum, rating.maximum) == (SCALE_MIN, SCALE_MAX)
+    definition, _ = load_definition()
+    assert (definition.scale_min, definition.scale_max) == (SCALE_MIN, SCALE_MAX)
+    assert len(definition.scale["en"]) == SCALE_MAX - SCALE_MIN + 1
+
+
+def _doc_example() -> dict:
+    text = (DOCS / "manifest.md").read_text(encoding="utf-8")
+    return json.loads(re.search(r"```json\n(.*?)```", text, flags=re.S).group(1))
+
+
+def _keys(value: object) -> set[str]:
+    return {k for k in value if k != "..."} if isinstance(value, dict) else set()
+
+
+def test_the_manifest_doc_example_has_the_schemas_keys_at_every_level():
+    schema, example = load_schema("manifest.schema.json"), _doc_example()
+    props = schema["properties"]
+    assert _keys(example) == set(props) == set(schema["required"])
+    assert _keys(example["generator"]) == set(props["generator"]["properties"])
+    assert set(props["generator"]["properties"]["stimuli"]["required"]) <= _keys(
+        example["generator"]["stimuli"]
+    )
+    utterance = props["utterances"]["items"]
+    assert _keys(example["utterances"][0]) == set(utterance["properties"])
+    assert _keys(example["utterances"][0]["audio"]) == set(utterance["properties"]["audio"]["properties"])
+    for stim in example["stimuli"]:
+        assert _keys(stim) == set(props["stimuli"]["items"]["properties"]) == set(stim)
+
+
+def test_the_manifest_doc_states_the_schemas_fields_and_numbers():
+    text = (DOCS / "manifest.md").read_text(encoding="utf-8")
+    schema = load_schema("manifest.schema.json")
+    assert "contracts/manifest.schema.json" in text and "manifest_problems" in text
+    named: set[str] = set()
+
+    def collect(node: object) -> None:
+        if isinstance(node, dict):
+            named.update(node.get("properties", {}))
+            for value in node.values():
+                collect(value)
+
+    collect(schema)
+    table = re.findall(r"^\| (`[^|]+`) \|", text, flags=re.MULTILINE)
+    documented = {f.strip("`").removesuffix("[]") for cell in table for f in cell.split(", ")}
+    assert documented <= named, documented - named
+    assert named - {"config", "stimuli", "version", "checkpoint_sha256", "postprocess", "seed"} <= {
+        *documented,
+        "id",
+        "utterance",
+        "condition",
+        "audio",
+        "n_utterances",
+        "target_dbfs",
+        "audio_level_dbfs",
+    }
+    n_frames_min = schema["properties"]["stimuli"]["items"]["properties"]["n_frames"]["minimum"]
+    assert f"`n_frames` >= {n_frames_min}" in text
+    assert f"within {DURATION_ATOL_S:g} s" in text
+    assert "writer's order" in text and "SET" in text  # the one rule for the order of conditions
+
+
+# ---------------------------------------------------------------- every fixture manifest is valid
+
+
+def test_the_study_fixture_manifest_is_valid(tmp_path):
+    path = write_stimulus_folder(tmp_path / "stimuli")
+    assert contracts.manifest_problems(json.loads(path.read_text()), source=str(path)) == []
+    few = write_stimulus_folder(tmp_path / "few", study_id="few", n_utterances=3)
+    assert contracts.manifest_problems(json.loads(few.read_text())) == []
+
+
+@pytest.mark.slow
+def test_the_generators_demo_stimuli_manifest_is_valid(stimulus_set):
+    folder, manifest = stimulus_set  # tests/conftest.py: trains a tiny model, then `make_stimuli`
+    assert contracts.manifest_problems(manifest) == []
+    on_disk = json.loads((folder / contracts.MANIFEST_NAME).read_text(encoding="utf-8"))
+    assert on_disk == manifest
+
+
+# ---------------------------------------------------------------- each rule refuses what it should
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory) -> dict:
+    path = write_stimulus_folder(tmp_path_factory.mktemp("contract"), n_utterances=4)
+    return json.loads(path.read_text())
+
+
+def _mismatched(m: dict) -> int:
+    return next(i for i, s in enumerate(m["stimuli"]) if s["condition"] == contracts.DONOR_CONDITION)
+
+
+BREAKS = {
+    "not an object": (lambda m: [m], "m.json: <top>: the manifest must be a JSON object, got list"),
+    "schema version": (
+        lambda m: m | {"schema_version": 2},
+        "m.json: schema_version: this app reads version 1",
+    ),
+    "missing key": (lambda m: {k: v for k, v in m.items() if k != "fps"}, "m.json: fps: is missing"),
+    "unknown key": (lambda m: m | {"colour": "red"}, "m.json: <top>: unknown key(s) ['colour']"),
+    "created_utc": (lambda m: m | {"created_utc": "yesterday"}, "m.json: created_utc: must be an ISO 8601"),
+    "fps a string": (lambda m: m | {"fps": "60"}, "m.json: fps: expected int or float, got str '60'"),
+    "fps zero": (lambda m: m | {"fps": 0}, "m.json: fps: must be > 0, got 0"),
+    "conditions twice": (
+        lambda m: m | {"conditions": [*m["conditions"], "original"]},
+        "m.json: conditions: lists 'original' more than once",
+    ),
+    "postprocess": (
+        lambda m: m | {"generator": m["generator"] | {"postprocess": "blur"}},
+        "m.json: generator.postprocess: must be one of ['none', 'paper', 'savgol'], got 'blur'",
+    ),
+    "generator.stimuli missing": (
+        lambda m: m | {"generator": {k: v for k, v in m["generator"].items() if k != "stimuli"}},
+        "m.json: generator.stimuli: is missing",
+    ),
+    "generator.stimuli of another set": (
+        lambda m: (
+            m | {"generator": m["generator"] | {"stimuli": m["generator"]["stimuli"] | {"n_utterances": 9}}}
+        ),
+        "m.json: generator.stimuli.n_utterances: 9, but utterances[] lists 4",
+    ),
+}
+STIMULUS_BREAKS = {  # (stimulus index or "mismatched", change, message); m.json: stimuli[i] is prefixed
+    "sha256 short": (1, {"sha256": "abc"}, ".sha256: must be 64 lowercase hex digits, got 'abc'"),
+    "sha256 upper case": (1, {"sha256": "A" * 64}, ".sha256: must be 64 lowercase hex digits"),
+    "path escapes": (0, {"path": "../../etc/passwd"}, ".path: must be a relative path inside the stimulus"),
+    "path absolute": (0, {"path": "/etc/passwd"}, ".path: must be a relative path"),
+    "path backslash": (0, {"path": "motion\\x.bvh"}, ".path: must be a relative path"),
+    "n_frames a bool": (0, {"n_frames": True}, ".n_frames: expected int, got bool True"),
+    "n_frames one": (0, {"n_frames": 1}, ".n_frames: must be >= 2, got 1"),
+    "id": (0, {"id": "utt_0000/other"}, ".id: 'utt_0000/other', expected utt_0000/original"),
+    "unknown condition": (
+        0, {"condition": "baseline", "id": "utt_0000/baseline"}, ".condition: 'baseline' is not one of",
+    ),
+    "unknown utterance": (
+        0, {"utterance": "utt_9", "id": "utt_9/original"}, ".utterance: 'utt_9' is not among utterances[]",
+    ),
+    "donor on original": (0, {"donor": "utt_0003"}, ".donor: only mismatched stimuli have a donor"),
+    "donor null": ("mismatched", {"donor": None}, ".donor: a mismatched stimulus needs a donor other than"),
+    "donor itself": (
+        "mismatched", {"donor": "utt_0000"}, ".donor: a mismatched stimulus needs a donor other than 'utt_0",
+    ),
+    "duration": (0, {"duration_s": 9.0}, ".duration_s: is 9.0, but (n_frames - 1) / fps = 2.0000"),
+    "fps differs": (0, {"fps": 60.0}, ".fps: is 60.0, the manifest's fps is 30.0"),
+    "extra key": (0, {"colour": "red"}, ": unknown key(s) ['colour']"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("change, message", BREAKS.values(), ids=BREAKS.keys())
+def test_each_manifest_rule_names_the_field(good, change, message):
+    problems = contracts.manifest_problems(change(copy.deepcopy(good)), source="m.json")
+    assert any(p.startswith(message) for p in problems), problems
+
+
+@pytest.mark.parametrize("index, change, message", STIMULUS_BREAKS.values(), ids=STIMULUS_BREAKS.keys())
+def test_each_stimulus_rule_names_the_stimulus_and_field(good, index, change, message):
+    m = copy.deepcopy(good)
+    i = _mismatched(m) if index == "mismatched" else index
+    m["stimuli"][i].update(change)
+    problems = contracts.manifest_problems(m, source="m.json")
+    assert any(p.startswith(f"m.json: stimuli[{i}]{message}") for p in problems), problems
+
+
+def test_rules_across_the_lists(good):
+    m = copy.deepcopy(good)
+    dropped = m["stimuli"].pop(1)  # utt_0000/predicted
+    m["utterances"][1]["duration_s"] = 5.0
+    m["utterances"].append(copy.deepcopy(m["utterances"][0]))
+    m["stimuli"][2]["path"] = m["stimuli"][0]["path"]
+    problems = contracts.manifest_problems(m, source="m.json")
+    assert f"m.json: stimuli: no stimulus for ['{dropped['id']}']" in problems
+    assert "m.json: utterances[4].utterance: 'utt_0000' is listed twice" in problems
+    assert any(p.startswith("m.json: utterances[1].duration_s: is 5.0, but n_samples / sr") for p in problems)
+    assert any(p.startswith("m.json: stimuli[3].duration_s: the motion lasts") for p in problems), problems
+    twice = sorted([m["utterances"][0]["audio"]["path"], m["stimuli"][0]["path"]])
+    assert f"m.json: files listed more than once: {twice}" in problems
+
+
+def test_check_manifest_raises_every_problem_at_once(good):
+    assert contracts.check_manifest(good) is good
+    bad = copy.deepcopy(good) | {"fps": "x", "colour": 1}
+    with pytest.raises(contracts.ContractError) as info:
+        contracts.check_manifest(bad, source="m.json")
+    assert isinstance(info.value, ValueError) and len(info.value.problems) == 2
+    assert str(info.value) == "\n".join(info.value.problems)
+
+
+def test_an_export_row_is_checked_against_the_columns():
+    row = ["p1", 0, 3, "utt_0001", "left", "original", "Q1", 7, 2500, "2026-12-13T13:00:00.000Z", "false"]
+    assert contracts.export_row_problems(row) == []
+    assert contracts.export_row_problems(dict(zip(contracts.EXPORT_COLUMNS, row, strict=True))) == []
+    bad = [*row]
+    bad[4], bad[7], bad[9] = "top", 8, "13:00"
+    problems = contracts.export_row_problems(bad, source="r.csv:2")
+    assert problems == [
+        "r.csv:2: position: must be one of ['left', 'centre', 'right'], got 'top'",
+        "r.csv:2: rating: must be <= 7, got 8",
+        "r.csv:2: submitted_at: must be an ISO 8601 UTC time with milliseconds, YYYY-MM-DDTHH:MM:SS.mmmZ, "
+        "got '13:00'",
+    ]
+    assert contracts.export_row_problems(row[:-1]) == [
+        "ratings export: <row>: must hold at least 11 item(s), got 10"
+    ]

@@ -97,7 +97,7 @@ def test_real_file_reads_round_trips_and_poses(name, shared_bvh_dir, tmp_path):
 def test_real_six_channel_joints_keep_their_position_channels(shared_bvh_dir):
     motion = read_bvh(shared_bvh_dir / "dataset-1_bye_normal_001.bvh")
     sk = motion.skeleton
-    assert all(sk.has_position(j) for j in range(sk.n_joints))
+    assert all((sk.position_columns[j] >= 0).any() for j in range(sk.n_joints))
     # the file's OFFSET 24.3286 1.87007e-05 0 is scientific notation
     assert np.isclose(sk.offsets, 1.87007e-05, rtol=1e-12, atol=0).any()
 
@@ -124,7 +124,7 @@ def test_basic_file_values_and_accessors(tmp_path):
     assert sk.channel_start.tolist() == [0, 6]
     assert (sk.n_joints, sk.n_channels) == (2, 9)
     assert sk.rotation_orders == ("ZXY", "ZXY")
-    assert sk.has_position(0) and not sk.has_position(1)
+    assert (sk.position_columns[0] >= 0).all() and (sk.position_columns[1] < 0).all()
     assert sk.joint_index("Spine") == 1
     np.testing.assert_array_equal(sk.end_sites[1], [0, 5, 0])
     assert sk.end_sites[0] is None
@@ -189,7 +189,7 @@ def test_six_channel_non_root_joint_positions_replace_the_offset(tmp_path):
         .replace("41.0 51.0 61.0", "41.0 51.0 61.0 0.0 12.0 0.0")
     )
     motion = read_bvh(write_text(tmp_path, text))
-    assert motion.skeleton.has_position(1)
+    assert (motion.skeleton.position_columns[1] >= 0).any()
     np.testing.assert_array_equal(motion.positions()[:, 1], [[0.5, 9.0, -0.5], [0.0, 12.0, 0.0]])
     np.testing.assert_array_equal(motion.rotations_deg()[:, 1], BASIC_VALUES[:, 6:9])
 
@@ -268,9 +268,11 @@ def test_frame_count_mismatch_warns_notes_and_uses_the_rows(tmp_path):
 
 
 def test_frame_count_agreeing_emits_no_warning(tmp_path):
+    path = write_text(tmp_path, BASIC)
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        read_bvh(write_text(tmp_path, BASIC), frame_count="error")
+        warnings.simplefilter("error")  # any warning, a BVHWarning included, fails the test
+        motion = read_bvh(path)  # frame_count="warn": the mode that warns when the count disagrees
+    assert motion.n_frames == 2 and motion.notes == ()
 
 
 def test_multiple_roots(tmp_path):

@@ -1,4 +1,5 @@
-"""generator.dataset: finding pairs, the stored split, cached aligned examples, dataset-info."""
+"""generator.dataset, split and dataset_info: finding pairs, the stored split, cached aligned examples,
+dataset-info."""
 
 from __future__ import annotations
 
@@ -10,21 +11,14 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from generator.__main__ import main
 from generator.audio import AlignmentError, FeatureConfig, n_feature_frames
 from generator.bvh import Motion, Skeleton, read_bvh, write_bvh
-from generator.dataset import (
-    DatasetError,
-    SplitConfig,
-    dataset_info,
-    ensure_split,
-    find_recordings,
-    load_examples,
-    load_split,
-    make_split,
-)
+from generator.cli import main
+from generator.dataset import DatasetError, find_recordings, load_examples
+from generator.dataset_info import dataset_report
 from generator.democorpus import DemoConfig, synthesize
 from generator.rotations import resample_motion
+from generator.split import SplitConfig, ensure_split, load_split, make_split
 
 DURATIONS_S = (2.0, 2.5, 2.05, 3.0)
 
@@ -69,7 +63,7 @@ def test_finds_pairs_in_both_layouts(paper_layout: Path, tmp_path: Path) -> None
     ]
 
 
-def test_all_problems_in_one_error_or_skipped_with_a_report(dataset: Path) -> None:
+def test_all_problems_in_one_error(dataset: Path) -> None:
     (dataset / "speech" / "lonely.wav").write_bytes((dataset / "speech" / "utt_0.wav").read_bytes())
     (dataset / "motion" / "orphan.bvh").write_bytes((dataset / "motion" / "utt_0.bvh").read_bytes())
     (dataset / "speech" / "utt_1.wav").write_bytes(b"ID3\x04\x00" + bytes(200))  # an MP3 named .wav
@@ -80,9 +74,8 @@ def test_all_problems_in_one_error_or_skipped_with_a_report(dataset: Path) -> No
     for expected in ("lonely.wav: no matching", "orphan.bvh: no matching", "utt_1.wav: not a RIFF/WAVE file",
                      "utt_2.bvh: does not start with HIERARCHY"):  # fmt: skip
         assert expected in message
-    recordings, problems = find_recordings(dataset, skip_bad=True)
-    assert [r.name for r in recordings] == ["utt_0", "utt_3"]
-    assert len(problems) == 4
+    text, problems = dataset_report(dataset, progress=False)  # the same four, in the report
+    assert len(problems) == 4 and "problems       4" in text
 
 
 def test_layout_errors(tmp_path: Path) -> None:
@@ -201,7 +194,7 @@ def test_dataset_info_summarises_and_lists_problems(
     dataset: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     ensure_split(dataset, SplitConfig(n_test=1, val_fraction=0.34))
-    text = dataset_info(dataset)
+    text, _ = dataset_report(dataset, progress=False)
     assert "utterances     4" in text
     assert f"speech         {sum(DURATIONS_S) / 60:.2f} min, sample rates 16000 Hz (4)" in text
     assert "fps 60 (4)" in text and "joints         51 (4)" in text and "ZXY (4)" in text
@@ -212,13 +205,14 @@ def test_dataset_info_summarises_and_lists_problems(
     motion = read_bvh(dataset / "motion" / "utt_3.bvh")
     write_bvh(motion.slice_frames(0, 100), dataset / "motion" / "utt_3.bvh")
     (dataset / "motion" / "utt_1.bvh").write_text("HIERARCHY\nROOT Hips\n{\n")
-    text = dataset_info(dataset)
+    text, _ = dataset_report(dataset, progress=False)
     assert "problems       2" in text
     assert "utt_3: audio lasts 3.000 s, motion 1.650 s" in text
     assert "utt_1.bvh:" in text
     assert main(["dataset-info", str(dataset)]) == 1
-    assert main(["dataset-info", str(dataset / "nope")]) == 2
-    assert "not a directory" in capsys.readouterr().err
+    capsys.readouterr()
+    assert main(["dataset-info", str(dataset / "nope")]) == 1
+    assert capsys.readouterr().err == f"error: {dataset / 'nope'}: not a directory\n"
 
 
 def test_real_speech_and_real_motion(shared_audio_dir: Path, shared_bvh_dir: Path, tmp_path: Path) -> None:
@@ -235,6 +229,6 @@ def test_real_speech_and_real_motion(shared_audio_dir: Path, shared_bvh_dir: Pat
         AlignmentError, match=r"whole\.bvh: audio has 310 feature frames \(3\.090 s\), motion has 436"
     ):
         load_examples(tmp_path, FeatureConfig(), ["whole"], cache=False, progress=False)
-    text = dataset_info(tmp_path)
+    text, _ = dataset_report(tmp_path, progress=False)
     assert "utterances     2" in text and "fps 120 (2)" in text and "joints         31 (2)" in text
     assert "whole: audio lasts 3.095 s, motion 4.358 s" in text and "problems       1" in text

@@ -11,9 +11,9 @@ import pytest
 import soundfile as sf
 from scipy.ndimage import gaussian_filter1d
 
-from generator.__main__ import main
 from generator.bvh import read_bvh
-from generator.dataset import SplitConfig, find_recordings, load_split
+from generator.cli import main
+from generator.dataset import find_recordings
 from generator.democorpus import (
     MOTION_RULE,
     DemoConfig,
@@ -22,12 +22,13 @@ from generator.democorpus import (
     synthesize,
     write_demo_corpus,
 )
+from generator.split import SplitConfig, load_split
 
 
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("demo")
-    assert main(["demo-corpus", str(root)]) == 0
+    assert main(["demo-corpus", "-o", str(root), "--no-progress"]) == 0
     return root
 
 
@@ -143,7 +144,7 @@ def test_refuses_a_folder_that_is_not_a_demo_corpus(tmp_path: Path) -> None:
     with pytest.raises(DemoCorpusError, match="not empty and not a demo corpus"):
         write_demo_corpus(other, SMALL)
     assert (other / "notes.txt").read_text() == "keep"
-    assert main(["demo-corpus", str(other), "--n", "20"]) == 2
+    assert main(["demo-corpus", "-o", str(other), "--n", "20"]) == 1
 
 
 @pytest.mark.parametrize(

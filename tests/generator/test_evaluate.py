@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from generator import evaluate as ev
+from generator.cli import main
 
 EXPECTED_COLUMNS = [
     "system", "kind", "euler_mse_deg2", "geodesic_deg", "ape", "jerk", "jerk_true", "acceleration",
@@ -58,35 +59,38 @@ def test_reference_systems_behave_as_their_definitions_say(table):
 
 
 def test_cli_writes_csv_markdown_and_config(table, demo_run, tmp_path, capsys, monkeypatch):
-    from generator.__main__ import main
-
     corpus, checkpoint = demo_run
     asked = {}
 
-    def evaluate(checkpoints, dataset_dir, *, cfg):  # the module's table, computed once above
-        asked.update(checkpoints=checkpoints, dataset_dir=dataset_dir, cfg=cfg)
+    def evaluate(checkpoints, dataset_dir, *, cfg, progress):  # the module's table, computed once above
+        asked.update(checkpoints=checkpoints, dataset_dir=dataset_dir, cfg=cfg, progress=progress)
         return table
 
     monkeypatch.setattr(ev, "evaluate", evaluate)
     out = tmp_path / "eval"
-    assert main(["evaluate", str(checkpoint), "--dataset", str(corpus), "--out", str(out)]) == 0
+    assert (
+        main(["evaluate", str(corpus), "--checkpoint", str(checkpoint), "-o", str(out), "--no-progress"]) == 0
+    )
     written = pd.read_csv(out / "metrics.csv")
     assert list(written.columns) == EXPECTED_COLUMNS and len(written) == 4
     markdown = (out / "metrics.md").read_text()
     assert markdown.splitlines()[2] == "| " + " | ".join(EXPECTED_COLUMNS) + " |"
     assert "| ground_truth | reference |  |  |  |" in markdown
     assert "speed_hellinger: 50 equal bins" in markdown
-    assert asked == {"checkpoints": [checkpoint], "dataset_dir": corpus, "cfg": ev.EvalConfig()}
+    assert asked == {
+        "checkpoints": [checkpoint],
+        "dataset_dir": corpus,
+        "cfg": ev.EvalConfig(),
+        "progress": False,
+    }
     assert json.loads((out / "evaluate.json").read_text())["config"]["speed_bins"] == 50
     assert "mean_pose" in capsys.readouterr().out
 
 
 def test_cli_reports_a_missing_checkpoint(demo_run, tmp_path, capsys):
-    from generator.__main__ import main
-
     corpus, _ = demo_run
     missing = tmp_path / "nope" / "best.pt"
-    assert main(["evaluate", str(missing), "--dataset", str(corpus), "--out", str(tmp_path / "o")]) == 1
+    assert main(["evaluate", str(corpus), "--checkpoint", str(missing), "-o", str(tmp_path / "o")]) == 1
     assert f"{missing}: no such checkpoint" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 

@@ -10,14 +10,15 @@ import pytest
 import soundfile as sf
 import torch
 
-from generator import __main__ as cli
+from generator import cli
 from generator.audio import FeatureConfig
 from generator.bvh import Motion, Skeleton, read_bvh, write_bvh
-from generator.dataset import SplitConfig
-from generator.infer import InferError, generate_motion, keyframe_indices, load_checkpoint, slerp_keyframes
+from generator.checkpoint import CheckpointError, load_checkpoint
+from generator.infer import InferError, generate_motion, keyframe_indices, slerp_keyframes
 from generator.model import ModelConfig
 from generator.presets import LEG_JOINTS_PATTERN, Preset, TargetConfig, TrainConfig
 from generator.rotations import euler_to_matrix_joints, geodesic_angle_deg, quat_normalize, quat_to_matrix
+from generator.split import SplitConfig
 from generator.train import train
 
 SR = 16000
@@ -167,15 +168,15 @@ def test_bad_audio_and_options(checkpoint: Path) -> None:
 
 
 def test_bad_checkpoint_files(tmp_path: Path) -> None:
-    with pytest.raises(InferError, match="no such checkpoint"):
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
         load_checkpoint(tmp_path / "missing.pt")
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"not a checkpoint")
-    with pytest.raises(InferError, match="junk.pt"):
+    with pytest.raises(CheckpointError, match="junk.pt"):
         load_checkpoint(junk)
     other = tmp_path / "other.pt"
     torch.save({"weights": torch.zeros(3)}, other)
-    with pytest.raises(InferError, match="not a generator checkpoint"):
+    with pytest.raises(CheckpointError, match="not a generator checkpoint"):
         load_checkpoint(other)
 
 
@@ -183,12 +184,8 @@ def test_generate_command(checkpoint: Path, tmp_path: Path) -> None:
     wav = tmp_path / "speech.wav"
     sf.write(wav, _speech(1.2, 22050), 22050)
     out = tmp_path / "out" / "gesture.bvh"
-    assert (
-        cli.main(
-            ["generate", str(checkpoint), str(wav), "-o", str(out), "--fps", "30", "--postprocess", "savgol"]
-        )
-        == 0
-    )
+    argv = ["generate", str(wav), "--checkpoint", str(checkpoint), "-o", str(out), "--fps", "30"]
+    assert cli.main([*argv, "--postprocess", "savgol"]) == 0
     motion = read_bvh(out, frame_count="error")
     assert motion.fps == pytest.approx(30.0) and motion.n_frames == 1 + int(1.2 * 30 + 1e-9)
 
@@ -243,7 +240,9 @@ def test_generate_command_reports_bad_input(checkpoint: Path, tmp_path: Path, ca
     not_wav = tmp_path / "speech.wav"
     not_wav.write_bytes(b"ID3\x03\x00 not really audio")
     out = tmp_path / "x.bvh"
-    assert cli.main(["generate", str(checkpoint), str(not_wav), "-o", str(out)]) == 2
+    assert cli.main(["generate", str(not_wav), "--checkpoint", str(checkpoint), "-o", str(out)]) == 1
     assert "speech.wav" in capsys.readouterr().err and not out.exists()
-    assert cli.main(["generate", str(tmp_path / "none.pt"), str(not_wav), "-o", str(out)]) == 2
+    assert (
+        cli.main(["generate", str(not_wav), "--checkpoint", str(tmp_path / "none.pt"), "-o", str(out)]) == 1
+    )
     assert "none.pt: no such checkpoint" in capsys.readouterr().err

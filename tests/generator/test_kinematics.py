@@ -9,13 +9,8 @@ import numpy as np
 import pytest
 
 from generator.bvh import Motion, Skeleton, read_bvh
-from generator.kinematics import (
-    KinematicsError,
-    forward_kinematics,
-    forward_kinematics_arrays,
-    forward_kinematics_matrices,
-)
-from generator.rotations import euler_to_matrix, euler_to_matrix_joints
+from generator.kinematics import forward_kinematics
+from generator.rotations import euler_to_matrix
 
 _SHARED_BVH = Path(__file__).resolve().parents[3] / "shared" / "data" / "bvh"
 REAL_FILES = sorted(p.name for p in _SHARED_BVH.glob("*.bvh"))
@@ -47,12 +42,12 @@ def test_three_joint_chain_with_right_angles():
 def test_world_rotations_are_the_products_down_the_chain():
     values = np.array([[0, 0, 0, 30, -20, 10, 45, 10, -5, 5, 60, 15]], dtype=float)
     motion = Motion(chain(), 0.1, values)
-    positions, rotations = forward_kinematics_matrices(motion)
+    positions = forward_kinematics(motion, end_sites=True)
     local = euler_to_matrix(values[0, 3:].reshape(3, 3), "ZXY")  # (3, 3, 3)
-    np.testing.assert_allclose(rotations[0, 0], local[0], atol=1e-12)
-    np.testing.assert_allclose(rotations[0, 1], local[0] @ local[1], atol=1e-12)
-    np.testing.assert_allclose(rotations[0, 2], local[0] @ local[1] @ local[2], atol=1e-12)
     np.testing.assert_allclose(positions[0, 2], local[0] @ ([0, 10, 0] + local[1] @ [0, 5, 0]), atol=1e-12)
+    # the End Site is posed by the hand's world rotation: the product of all three
+    hand_world = local[0] @ local[1] @ local[2]
+    np.testing.assert_allclose(positions[0, 3], positions[0, 2] + hand_world @ [0, 0, 2], atol=1e-12)
 
 
 def test_each_joint_uses_its_own_rotation_order():
@@ -97,25 +92,6 @@ def test_end_sites_come_after_the_joints_in_joint_order():
     np.testing.assert_allclose(positions[0, 3:], [[1, -1, 0], [-1, -2, 0]])
 
 
-def test_arrays_entry_point_and_its_checks():
-    rng = np.random.default_rng(3)
-    values = rng.uniform(-90, 90, (7, 12))
-    motion = Motion(chain(), 0.1, values)
-    local = euler_to_matrix_joints(motion.rotations_deg(), motion.skeleton.rotation_orders)
-    positions, rotations = forward_kinematics_arrays(
-        motion.skeleton, local, motion.positions(), end_sites=True
-    )
-    expected_pos, expected_rot = forward_kinematics_matrices(motion, end_sites=True)
-    np.testing.assert_allclose(positions, expected_pos, atol=1e-12)
-    np.testing.assert_allclose(rotations, expected_rot, atol=1e-12)
-    with pytest.raises(
-        KinematicsError, match=r"local_rotations has shape \(7, 2, 3, 3\), expected \(F, 3, 3, 3\)"
-    ):
-        forward_kinematics_arrays(motion.skeleton, local[:, :2], motion.positions())
-    with pytest.raises(KinematicsError, match=r"translations has shape \(6, 3, 3\), expected \(7, 3, 3\)"):
-        forward_kinematics_arrays(motion.skeleton, local, motion.positions()[:6])
-
-
 def test_mixed_orders_at_one_depth_and_several_roots():
     orders = ["ZXY", "XYZ", "YZX"]
     sk = Skeleton(
@@ -146,7 +122,9 @@ def test_agrees_with_pybvh(name, shared_bvh_dir):
             warnings.simplefilter("ignore")
             theirs = pybvh.read_bvh_file(shared_bvh_dir / name, world_up="+y")
     except ValueError as exc:  # pybvh rejects position channels on non-root joints
-        assert any(motion.skeleton.has_position(j) for j in range(1, motion.skeleton.n_joints)), exc
+        assert any(
+            (motion.skeleton.position_columns[j] >= 0).any() for j in range(1, motion.skeleton.n_joints)
+        ), exc
         pytest.skip(f"pybvh cannot read {name}: {exc}")
     order = [motion.skeleton.joint_index(n) for n in theirs.joint_names]
     ours = forward_kinematics(motion)[:, order]

@@ -116,13 +116,14 @@ def test_motion_beats_are_the_local_minima_of_speed():
     assert metrics.motion_beat_times_s(np.zeros((20, 3, 3)), fps=fps).size == 0
 
 
-def test_beat_consistency_known_values():
+def test_beat_alignment_scores_known_values():
     beats = np.array([1.0, 2.0, 3.0])
-    assert metrics.beat_consistency(beats, beats) == pytest.approx(1.0)
-    # one onset on a beat, one 0.1 s (one sigma) from the nearest beat: (1 + exp(-1/2)) / 2
-    assert metrics.beat_consistency(np.array([2.0, 2.6]), np.array([2.0, 2.7, 5.0])) == pytest.approx(
-        (1.0 + np.exp(-0.5)) / 2.0
+    np.testing.assert_allclose(metrics.beat_alignment_scores(beats, beats), 1.0)
+    # one onset on a beat, one 0.1 s (one sigma) from the nearest beat
+    scores = metrics.beat_alignment_scores(np.array([2.0, 2.6]), np.array([2.7, 2.0, 5.0]), sigma_s=0.1)
+    np.testing.assert_allclose(scores, [1.0, np.exp(-0.5)])
+    np.testing.assert_array_equal(
+        metrics.beat_alignment_scores(np.array([1.0, 2.0]), np.array([])), [0.0, 0.0]
     )
-    assert metrics.beat_consistency(np.array([1.0, 2.0]), np.array([])) == 0.0
-    with pytest.raises(MetricsError, match="no audio onsets"):
-        metrics.beat_consistency(np.array([]), beats)
+    with pytest.raises(MetricsError, match="sigma_s"):
+        metrics.beat_alignment_scores(beats, beats, sigma_s=0.0)

@@ -22,7 +22,6 @@ from generator.rotations import (
     quat_multiply,
     quat_normalize,
     quat_slerp,
-    quat_to_euler,
     quat_to_euler_joints,
     quat_to_matrix,
     resample_motion,
@@ -98,7 +97,9 @@ def test_quaternions_against_scipy(order):
     np.testing.assert_allclose(same_quat(q, expected), 1.0, atol=1e-12)
     np.testing.assert_allclose(quat_to_matrix(q), euler_to_matrix(angles, order), atol=1e-12)
     np.testing.assert_allclose(
-        euler_to_matrix(quat_to_euler(q, order), order), euler_to_matrix(angles, order), atol=1e-12
+        euler_to_matrix(matrix_to_euler(quat_to_matrix(q), order), order),
+        euler_to_matrix(angles, order),
+        atol=1e-12,
     )
 
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from generator.__main__ import main
 from generator.audio import FeatureConfig
 from generator.bvh import Motion, read_bvh, write_bvh
+from generator.cli import main
 from generator.dataset import find_recordings, load_examples
 from generator.democorpus import DemoConfig, synthesize
 from generator.segment import SegmentConfig, SegmentError, find_cuts, frame_levels_db, segment_dataset
@@ -89,7 +89,7 @@ def segmented(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, np.ndarra
     _long_recording(src, "take")
     audio, _ = sf.read(str(src / "take.wav"), dtype="float32")
     dst = tmp_path_factory.mktemp("cut") / "utterances"
-    assert main(["segment", str(src), str(dst), "--min-s", "2", "--max-s", "8"]) == 0
+    assert main(["segment", str(src), "-o", str(dst), "--min-s", "2", "--max-s", "8"]) == 0
     return dst, audio, read_bvh(src / "take.bvh")
 
 
@@ -143,4 +143,4 @@ def test_bad_sources_and_destinations(tmp_path: Path, segmented: tuple[Path, np.
     (src / "take.bvh").unlink()
     with pytest.raises(SegmentError, match=r"take\.wav: no matching"):
         segment_dataset(src, tmp_path / "out2", SegmentConfig())
-    assert main(["segment", str(src), str(tmp_path / "out3"), "--min-s", "5", "--max-s", "6"]) == 2
+    assert main(["segment", str(src), "-o", str(tmp_path / "out3"), "--min-s", "5", "--max-s", "6"]) == 1

@@ -1,4 +1,5 @@
-"""The study's stimuli: donor choice, loudness, the manifest contract and check-stimuli (demo corpus)."""
+"""The study's stimuli (generator/stimuli.py, donors.py, loudness.py, manifest.py): donor choice,
+loudness, the manifest contract and check-stimuli, on the demo corpus."""
 
 from __future__ import annotations
 
@@ -10,9 +11,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import soundfile as sf
 
+import contracts
+import generator
 from generator import stimuli
-from generator.bvh import Motion, Skeleton
+from generator.bvh import Motion, Skeleton, read_bvh, write_bvh
+from generator.checkpoint import CheckpointError
+from generator.cli import main
+from generator.donors import DonorError, choose_donors, select_utterances
+from generator.files import sha256_file
+from generator.loudness import LoudnessError, active_level_dbfs, normalise_loudness
+from generator.manifest import check_stimuli
+from generator.split import Split, load_split
 from generator.stimuli import StimuliConfig, StimuliError
 
 # ------------------------------------------------------------------------------------------ donor choice
@@ -25,7 +36,7 @@ def _chain_case():
 
 def test_donors_are_the_next_longer_held_out_utterance_and_one_fallback():
     need, pools = _chain_case()
-    donors = stimuli.choose_donors(need, pools, fps=60.0, seed=0, jitter_s=0.0)
+    donors = choose_donors(need, pools, fps=60.0, seed=0, jitter_s=0.0)
     # the smallest total gap: each takes the next longer one; only the longest needs the (shorter) fallback
     assert donors == {"a": "b", "b": "c", "c": "d", "d": "long"}
 
@@ -36,12 +47,12 @@ def test_donors_are_never_self_never_short_distinct_and_seeded():
     need = {n: int(f) for n, f in zip(names, rng.integers(120, 480, size=15), strict=True)}
     pools = [dict(need), {f"v{i}": int(f) for i, f in enumerate(rng.integers(300, 500, size=5))}]
     available = pools[0] | pools[1]
-    first = stimuli.choose_donors(need, pools, fps=60.0, seed=7, jitter_s=0.5)
+    first = choose_donors(need, pools, fps=60.0, seed=7, jitter_s=0.5)
     assert set(first) == set(names)
     assert all(donor != name for name, donor in first.items())
     assert all(available[donor] >= need[name] for name, donor in first.items())
     assert len(set(first.values())) == len(first)
-    assert stimuli.choose_donors(need, pools, fps=60.0, seed=7, jitter_s=0.5) == first
+    assert choose_donors(need, pools, fps=60.0, seed=7, jitter_s=0.5) == first
     # the fallback pool is used no more often than needed: only for utterances no longer held-out one can take
     n_fallback = sum(d.startswith("v") for d in first.values())
     longest = max(need.values())
@@ -50,21 +61,21 @@ def test_donors_are_never_self_never_short_distinct_and_seeded():
 
 def test_no_donor_long_enough_names_the_utterance():
     need = {"a": 100, "b": 400}
-    with pytest.raises(StimuliError, match=r"no donor long enough for b: .* at least 400 frames"):
-        stimuli.choose_donors(need, [dict(need), {"v": 300}], fps=60.0, seed=0)
+    with pytest.raises(DonorError, match=r"no donor long enough for b: .* at least 400 frames"):
+        choose_donors(need, [dict(need), {"v": 300}], fps=60.0, seed=0)
 
 
 def test_two_utterances_competing_for_one_long_donor_is_an_error():
     # each motion is a frame shorter than its audio, so both need the one long fallback
     need = {"a": 400, "b": 400}
     with pytest.raises(
-        StimuliError,
+        DonorError,
         match=r"distinct donor .* 2 longest utterances, frames needed: a \(400\), b \(400\), "
         r"can only take the 1 motion\(s\) v \(450\)",
     ):
-        stimuli.choose_donors(need, [{"a": 399, "b": 399}, {"v": 450}], fps=60.0, seed=0)
+        choose_donors(need, [{"a": 399, "b": 399}, {"v": 450}], fps=60.0, seed=0)
     # equal lengths may donate to each other
-    assert stimuli.choose_donors({"a": 400, "b": 400}, [{"a": 400, "b": 400}], fps=60.0, seed=0) == {
+    assert choose_donors({"a": 400, "b": 400}, [{"a": 400, "b": 400}], fps=60.0, seed=0) == {
         "a": "b",
         "b": "a",
     }
@@ -75,12 +86,12 @@ def test_two_utterances_competing_for_one_long_donor_is_an_error():
 
 def test_select_utterances():
     names = [f"t{i}" for i in range(20)]
-    with pytest.raises(StimuliError, match="holds 20 held-out .* fewer than the 25 asked for"):
-        stimuli.select_utterances(names, 25, seed=0)
-    assert stimuli.select_utterances(names[:15], 15, seed=0) == sorted(names[:15])
-    picked = stimuli.select_utterances(names, 15, seed=4)
+    with pytest.raises(DonorError, match="holds 20 held-out .* fewer than the 25 asked for"):
+        select_utterances(names, 25, seed=0)
+    assert select_utterances(names[:15], 15, seed=0) == sorted(names[:15])
+    picked = select_utterances(names, 15, seed=4)
     assert len(set(picked)) == 15 and set(picked) <= set(names)
-    assert picked == stimuli.select_utterances(list(reversed(names)), 15, seed=4)
+    assert picked == select_utterances(list(reversed(names)), 15, seed=4)
 
 
 # ------------------------------------------------------------------------------------------------ loudness
@@ -97,12 +108,10 @@ def test_loudness_equalises_the_non_silent_part():
     cfg = StimuliConfig(study_id="t", target_dbfs=-20.0)
     quiet = _tone(2.0, 0.01)
     gappy = np.concatenate([_tone(1.0, 0.5), np.zeros(SR, np.float32), _tone(1.0, 0.5)])  # half silence
-    out, level = stimuli.normalise_loudness(
-        {"quiet": quiet, "gappy": gappy}, sr={"quiet": SR, "gappy": SR}, cfg=cfg
-    )
+    out, level = normalise_loudness({"quiet": quiet, "gappy": gappy}, sr={"quiet": SR, "gappy": SR}, cfg=cfg)
     assert level == -20.0
     for x in out.values():
-        assert stimuli.active_level_dbfs(x, sr=SR, cfg=cfg) == pytest.approx(-20.0, abs=0.01)
+        assert active_level_dbfs(x, sr=SR, cfg=cfg) == pytest.approx(-20.0, abs=0.01)
     # the silence does not count: both tones end with the same amplitude (a sine at -20 dBFS RMS)
     expected_amplitude = np.sqrt(2) * 10 ** (-20 / 20)
     assert np.abs(out["quiet"]).max() == pytest.approx(expected_amplitude, rel=1e-3)
@@ -114,17 +123,17 @@ def test_loudness_lowers_the_whole_set_rather_than_clip_a_peak():
     clicky = _tone(2.0, 0.01)
     clicky[SR] = 0.9  # crest factor far above 9 dB
     plain = _tone(2.0, 0.3)
-    out, level = stimuli.normalise_loudness({"c": clicky, "p": plain}, sr={"c": SR, "p": SR}, cfg=cfg)
+    out, level = normalise_loudness({"c": clicky, "p": plain}, sr={"c": SR, "p": SR}, cfg=cfg)
     assert level < -10.0
     assert max(np.abs(x).max() for x in out.values()) == pytest.approx(10 ** (-1 / 20), rel=1e-4)
-    levels = [stimuli.active_level_dbfs(x, sr=SR, cfg=cfg) for x in out.values()]
+    levels = [active_level_dbfs(x, sr=SR, cfg=cfg) for x in out.values()]
     assert levels == pytest.approx([level, level], abs=0.01)
 
 
 def test_silent_audio_cannot_be_normalised():
     cfg = StimuliConfig(study_id="t")
-    with pytest.raises(StimuliError, match=r"silent\.wav: no 50 ms frame is louder than -70"):
-        stimuli.active_level_dbfs(np.zeros(SR, np.float32), sr=SR, cfg=cfg, source="silent.wav")
+    with pytest.raises(LoudnessError, match=r"silent\.wav: no 50 ms frame is louder than -70"):
+        active_level_dbfs(np.zeros(SR, np.float32), sr=SR, cfg=cfg, source="silent.wav")
 
 
 @pytest.mark.parametrize(
@@ -171,8 +180,6 @@ def _flip_byte(path: Path) -> None:
 
 
 def test_fifteen_held_out_utterances_with_three_conditions_and_audio(stimulus_set, demo_run):
-    from generator.dataset import load_split
-
     out, manifest = stimulus_set
     split = load_split(demo_run[0])
     names = [u["utterance"] for u in manifest["utterances"]]
@@ -183,14 +190,10 @@ def test_fifteen_held_out_utterances_with_three_conditions_and_audio(stimulus_se
     }
     for entry in [*(u["audio"] for u in manifest["utterances"]), *manifest["stimuli"]]:
         assert (out / entry["path"]).is_file()
-        assert stimuli.sha256_file(out / entry["path"]) == entry["sha256"]
+        assert sha256_file(out / entry["path"]) == entry["sha256"]
 
 
 def test_motion_lasts_as_long_as_the_audio_on_one_skeleton(stimulus_set, demo_run):
-    import soundfile as sf
-
-    from generator.bvh import read_bvh
-
     out, manifest = stimulus_set
     reference = read_bvh(demo_run[0] / "motion" / f"{manifest['utterances'][0]['utterance']}.bvh").skeleton
     audio_s = {}
@@ -208,9 +211,6 @@ def test_motion_lasts_as_long_as_the_audio_on_one_skeleton(stimulus_set, demo_ru
 
 
 def test_mismatched_motion_is_a_recorded_donor_cut_at_its_end(stimulus_set, demo_run):
-    from generator.bvh import read_bvh
-    from generator.dataset import load_split
-
     out, manifest = stimulus_set
     corpus = demo_run[0]
     split = load_split(corpus)
@@ -233,21 +233,17 @@ def test_mismatched_motion_is_a_recorded_donor_cut_at_its_end(stimulus_set, demo
 
 
 def test_every_clip_has_one_loudness(stimulus_set):
-    import soundfile as sf
-
     out, manifest = stimulus_set
     cfg = StimuliConfig(study_id="demo-test")
     level = manifest["generator"]["stimuli"]["audio_level_dbfs"]
     assert level <= cfg.target_dbfs
     for utt in manifest["utterances"]:
         x, sr = sf.read(str(out / utt["audio"]["path"]), dtype="float32")
-        assert stimuli.active_level_dbfs(x, sr=sr, cfg=cfg) == pytest.approx(level, abs=0.05)
+        assert active_level_dbfs(x, sr=sr, cfg=cfg) == pytest.approx(level, abs=0.05)
         assert np.abs(x).max() <= 10 ** (cfg.peak_ceiling_dbfs / 20) + 1e-4
 
 
 def test_manifest_schema_is_pinned(stimulus_set, demo_run):
-    import generator
-
     out, manifest = stimulus_set
     assert json.loads((out / "manifest.json").read_text()) == manifest
     assert set(manifest) == EXPECTED_MANIFEST_KEYS
@@ -260,7 +256,7 @@ def test_manifest_schema_is_pinned(stimulus_set, demo_run):
     assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", manifest["created_utc"])
     gen = manifest["generator"]
     assert gen["version"] == generator.__version__
-    assert gen["checkpoint_sha256"] == stimuli.sha256_file(demo_run[1])
+    assert gen["checkpoint_sha256"] == sha256_file(demo_run[1])
     assert gen["postprocess"] == "paper" and gen["seed"] == 0
     assert gen["config"]["preset"]["name"] == "tiny"
     for stim in manifest["stimuli"]:
@@ -270,10 +266,8 @@ def test_manifest_schema_is_pinned(stimulus_set, demo_run):
 
 
 def test_check_stimuli_passes_on_a_fresh_set(stimulus_set, capsys):
-    from generator.__main__ import main
-
     out, _ = stimulus_set
-    assert stimuli.check_stimuli(out) == []
+    assert check_stimuli(out) == []
     assert main(["check-stimuli", str(out)]) == 0
     assert "all 60 files match" in capsys.readouterr().out
 
@@ -285,15 +279,13 @@ def test_a_flipped_byte_in_any_file_is_named(stimulus_set, tmp_path):
     files = [u["audio"]["path"] for u in manifest["utterances"]] + [s["path"] for s in manifest["stimuli"]]
     for rel in files:
         _flip_byte(copy / rel)
-    problems = stimuli.check_stimuli(copy)
+    problems = check_stimuli(copy)
     for rel in files:
         assert any(p.startswith(f"{copy / rel}: sha256") for p in problems), rel
 
 
 @pytest.mark.parametrize("which", ["audio", "predicted"])
 def test_check_stimuli_names_the_one_changed_file(stimulus_set, tmp_path, capsys, which):
-    from generator.__main__ import main
-
     out, manifest = stimulus_set
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
@@ -315,49 +307,42 @@ def test_check_stimuli_reports_missing_files_and_wrong_lengths(stimulus_set, tmp
     out, manifest = stimulus_set
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
-    edited = json.loads((copy / "manifest.json").read_text())
-    gone = edited["stimuli"][0]["path"]
+    gone = manifest["stimuli"][0]["path"]
     (copy / gone).unlink()
-    edited["stimuli"][1]["n_frames"] += 5
+    # a motion file 5 frames shorter than listed, with its hash updated: only its length is wrong
+    edited = json.loads((copy / "manifest.json").read_text())
+    stim = edited["stimuli"][1]
+    short = copy / stim["path"]
+    write_bvh(read_bvh(short).slice_frames(0, stim["n_frames"] - 5), short)
+    stim["sha256"] = sha256_file(short)
     (copy / "manifest.json").write_text(json.dumps(edited))
-    problems = stimuli.check_stimuli(copy)
-    first_frames = manifest["stimuli"][1]["n_frames"]
+    problems = check_stimuli(copy)
     assert f"{copy / gone}: missing (listed in manifest.json)" in problems
-    assert any(
-        p.startswith(
-            f"{copy / edited['stimuli'][1]['path']}: {first_frames} frames, "
-            f"the manifest says {first_frames + 5}"
-        )
-        for p in problems
-    )
+    assert f"{short}: {stim['n_frames'] - 5} frames, the manifest says {stim['n_frames']}" in problems
+    assert any(p.startswith(f"{short}: lasts ") and "more than one frame apart" in p for p in problems)
+    assert len(problems) == 3
 
 
-def test_check_stimuli_rejects_a_manifest_of_another_schema(stimulus_set, tmp_path):
-    out, _ = stimulus_set
+def test_check_stimuli_applies_the_manifest_contract(stimulus_set, tmp_path):
+    out, manifest = stimulus_set
+    assert contracts.manifest_problems(manifest) == []  # what the generator writes keeps the contract
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
-    edited = json.loads((copy / "manifest.json").read_text())
+    mpath = copy / "manifest.json"
+    edited = json.loads(mpath.read_text())
     edited["schema_version"] = 2
-    (copy / "manifest.json").write_text(json.dumps(edited))
-    assert stimuli.check_stimuli(copy) == [
-        f"{copy / 'manifest.json'}: schema_version 2 is not 1, the one known"
-    ]
+    mpath.write_text(json.dumps(edited))
+    (problem,) = check_stimuli(copy)  # an unknown version is the one problem named
+    assert problem.startswith(f"{mpath}: schema_version") and "2" in problem
     edited["schema_version"] = 1
     edited["stimuli"][0]["donor"] = "utt_9999"  # stimuli[0] is an original
-    mismatched = next(i for i, st in enumerate(edited["stimuli"]) if st["condition"] == "mismatched")
-    edited["stimuli"][mismatched]["donor"] = edited["stimuli"][mismatched]["utterance"]
-    edited["stimuli"][1]["n_frames"] = "212"
     edited["utterances"][0]["audio"]["sr"] = True
-    utt = edited["stimuli"][mismatched]["utterance"]
-    assert stimuli.manifest_problems(edited, "m.json") == [
-        "m.json: utterances[0].audio: sr True is not an integer >= 1",
-        "m.json: stimuli[0]: donor 'utt_9999' given for condition 'original'; only mismatched has one",
-        "m.json: stimuli[1]: n_frames '212' is not an integer >= 1",
-        f"m.json: stimuli[{mismatched}]: a mismatched stimulus needs a donor other than {utt!r}, "
-        f"found {utt!r}",
-    ]
-    del edited["fps"]
-    assert stimuli.manifest_problems(edited, "m.json") == ["m.json: missing keys ['fps']"]
+    mpath.write_text(json.dumps(edited))
+    problems = check_stimuli(copy)
+    # the contract's problems and nothing else: no file is checked against a manifest that breaks it
+    assert problems == contracts.manifest_problems(edited, source=str(mpath))
+    assert any(p.startswith(f"{mpath}: stimuli[0].donor") for p in problems)
+    assert any(p.startswith(f"{mpath}: utterances[0].audio.sr") for p in problems)
 
 
 # --------------------------------------------------------------------------------------------- error cases
@@ -366,7 +351,7 @@ def test_check_stimuli_rejects_a_manifest_of_another_schema(stimulus_set, tmp_pa
 def test_fewer_held_out_utterances_than_asked(demo_run, tmp_path):
     corpus, checkpoint = demo_run
     with pytest.raises(
-        StimuliError, match=r"split\.json holds 15 held-out \(test\) utterances, fewer than the 16"
+        DonorError, match=r"split\.json holds 15 held-out \(test\) utterances, fewer than the 16"
     ):
         stimuli.make_stimuli(
             corpus, checkpoint, tmp_path / "out", StimuliConfig(study_id="x", n_utterances=16)
@@ -375,8 +360,6 @@ def test_fewer_held_out_utterances_than_asked(demo_run, tmp_path):
 
 
 def test_no_donor_long_enough(demo_run, link_dataset, tmp_path):
-    from generator.dataset import Split, load_split
-
     corpus, checkpoint = demo_run
     split = load_split(corpus)
     lengths = {n: (corpus / "motion" / f"{n}.bvh").stat().st_size for n in (*split.test, *split.val)}
@@ -387,15 +370,12 @@ def test_no_donor_long_enough(demo_run, link_dataset, tmp_path):
         split.config, split.test, tuple(sorted(set(split.train) | set(split.val) - {keep_val})), (keep_val,)
     )
     data = link_dataset(corpus, tmp_path / "data", moved)
-    with pytest.raises(StimuliError, match=f"no donor long enough for {longest}"):
+    with pytest.raises(DonorError, match=f"no donor long enough for {longest}"):
         stimuli.make_stimuli(data, checkpoint, tmp_path / "out", StimuliConfig(study_id="x"), progress=False)
     assert not (tmp_path / "out").exists()
 
 
 def test_checkpoint_on_another_skeleton(demo_run, tmp_path):
-    from generator.bvh import read_bvh, write_bvh
-    from generator.dataset import load_split
-
     corpus, checkpoint = demo_run
     split = load_split(corpus)
     data = tmp_path / "data"
@@ -410,13 +390,11 @@ def test_checkpoint_on_another_skeleton(demo_run, tmp_path):
         write_bvh(Motion(moved, motion.frame_time_s, motion.values), data / "motion" / bvh.name)
     shutil.copy(corpus / "split.json", data / "split.json")
     assert load_split(data).test == split.test
-    with pytest.raises(StimuliError, match=r"its training skeleton differs from the dataset's .*offset"):
+    with pytest.raises(CheckpointError, match=r"its training skeleton differs from the dataset's .*offset"):
         stimuli.make_stimuli(data, checkpoint, tmp_path / "out", StimuliConfig(study_id="x"), progress=False)
 
 
 def test_checkpoint_trained_on_another_split(demo_run, link_dataset, tmp_path):
-    from generator.dataset import Split, load_split
-
     corpus, checkpoint = demo_run
     split = load_split(corpus)
     # a split in which one of the checkpoint's training utterances is held out instead
@@ -430,7 +408,7 @@ def test_checkpoint_trained_on_another_split(demo_run, link_dataset, tmp_path):
     )
     data = link_dataset(corpus, tmp_path / "data", other)
     with pytest.raises(
-        StimuliError, match=rf"trained or validated on held-out utterance\(s\) \['{trained}'\]"
+        CheckpointError, match=rf"trained or validated on held-out utterance\(s\) \['{trained}'\]"
     ):
         stimuli.make_stimuli(data, checkpoint, tmp_path / "out", StimuliConfig(study_id="x"), progress=False)
 
@@ -479,5 +457,5 @@ def test_same_study_is_replaced_only_with_force(stimulus_set, demo_run, tmp_path
     # a seeded sample of 5 of the 15 held-out utterances, nothing of the old set left
     assert new["generator"]["seed"] == 1 and len(new["utterances"]) == 5
     assert len([p for p in copy.rglob("*") if p.is_file()]) == 1 + 5 * 4
-    assert stimuli.check_stimuli(copy) == []
+    assert check_stimuli(copy) == []
     assert json.loads((copy / "manifest.json").read_text()) == new

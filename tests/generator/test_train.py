@@ -1,5 +1,5 @@
-"""Training (generator/train.py) and presets: reproducibility, checkpoints, resume, Ctrl-C, target encodings,
-and on the demo corpus the paper's ordering BiLSTM < simple RNN < mean pose."""
+"""Training (generator/train.py, targets.py, losses.py) and presets: reproducibility, checkpoints, resume,
+Ctrl-C, target encodings, and on the demo corpus the paper's ordering BiLSTM < simple RNN < mean pose."""
 
 from __future__ import annotations
 
@@ -13,24 +13,19 @@ import pytest
 import soundfile as sf
 import torch
 
-from generator import __main__ as cli
+from generator import cli
 from generator import train as train_mod
 from generator.audio import FeatureConfig
 from generator.bvh import Motion, Skeleton, write_bvh
-from generator.dataset import SplitConfig
+from generator.dataset import load_examples
 from generator.kinematics import forward_kinematics
+from generator.losses import torch_fk, torch_matrices
 from generator.model import ModelConfig
 from generator.presets import PRESETS, Preset, PresetError, TargetConfig, TrainConfig, get_preset
 from generator.rotations import euler_to_matrix_joints, geodesic_angle_deg
-from generator.train import (
-    TrainError,
-    decode_euler,
-    encode_targets,
-    euler_sq_error_sum,
-    torch_fk,
-    torch_matrices,
-    train,
-)
+from generator.split import SplitConfig
+from generator.targets import decode_euler, encode_targets, euler_sq_error_sum
+from generator.train import TrainError, train
 
 ORDERS = ("ZXY", "ZYX", "XYZ", "YXZ", "XZY", "YZX")
 SR, FPS = 16000, 50.0
@@ -117,8 +112,6 @@ def test_run_folder_contents_and_checkpoint_format(tiny_data: Path, tmp_path: Pa
 
 
 def test_normaliser_is_fitted_on_training_utterances_only(tiny_data: Path, tmp_path: Path) -> None:
-    from generator.dataset import load_examples
-
     train(tiny_data, _preset(epochs=1), tmp_path / "run", progress=False)
     ckpt = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
     cfg = _preset().features
@@ -191,12 +184,15 @@ def test_continuous_targets_and_fk_loss_train(
 def test_train_command(tiny_data: Path, tmp_path: Path, monkeypatch, capsys) -> None:
     monkeypatch.setitem(PRESETS, "tiny", _preset())
     out = tmp_path / "cli"
-    argv = ["train", str(tiny_data), "--preset", "tiny", "--out", str(out), "--epochs", "1", "--no-progress"]
+    argv = ["train", str(tiny_data), "--preset", "tiny", "-o", str(out), "--epochs", "1", "--no-progress"]
     assert cli.main(argv + ["--target", "sixd"]) == 0
-    assert "checkpoint" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "checkpoint" in captured.out
+    assert "epoch 1/1  train" in captured.err  # the per-epoch log line, on stderr without a terminal
     assert json.loads((out / "config.json").read_text())["preset"]["target"]["representation"] == "sixd"
-    assert cli.main(argv) == 2  # the run folder exists: refused with a message, not a traceback
-    assert "already holds a run" in capsys.readouterr().err
+    assert cli.main(argv) == 1  # the run folder exists: refused with a message, not a traceback
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "already holds a run" in err and "Traceback" not in err
 
 
 # ------------------------------------------------------------------------------------------- target encoding
@@ -308,10 +304,11 @@ def test_with_options_names_the_change() -> None:
 @pytest.fixture(scope="module")
 def demo_corpus(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("demo") / "corpus"
-    assert cli.main(["demo-corpus", str(root)]) == 0
+    assert cli.main(["demo-corpus", "-o", str(root), "--no-progress"]) == 0
     return root
 
 
+@pytest.mark.slow
 def test_bilstm_beats_simple_rnn_beats_mean_pose_on_the_demo_corpus(
     demo_corpus: Path, tmp_path: Path
 ) -> None:

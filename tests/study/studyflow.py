@@ -2,20 +2,19 @@
 
 from __future__ import annotations
 
-import json
 import re
 from collections.abc import Callable
 
 from sqlalchemy import func, select
 
 from study.db import get_session
+from study.definition import load_definition
+from study.design import POSITIONS
 from study.models import AttentionResponse, Event, Participant, Rating, Trial
+from study.testing import csrf_from, trial_config_from
 
-CONFIG_RE = re.compile(r'<script id="trial-config" type="application/json">(.*?)</script>', re.S)
-CSRF_RE = re.compile(r'name="csrf_token" value="([^"]+)"')
 META_CSRF_RE = re.compile(r'<meta name="csrf-token" content="([^"]+)"')
-POSITIONS = ("left", "centre", "right")
-QUESTIONS = ("Q1", "Q2", "Q3")
+QUESTIONS = load_definition()[0].question_ids  # the paper definition's, which the fixture study runs under
 
 
 def answers(value: int = 4, **override: dict[str, int]) -> dict[str, dict[str, int]]:
@@ -23,18 +22,6 @@ def answers(value: int = 4, **override: dict[str, int]) -> dict[str, dict[str, i
     out = {p: {q: value for q in QUESTIONS} for p in POSITIONS}
     out.update(override)
     return out
-
-
-def trial_config(html: str) -> dict:
-    match = CONFIG_RE.search(html)
-    assert match, "the trial page has no trial-config script"
-    return json.loads(match.group(1))
-
-
-def csrf(html: str) -> str:
-    match = CSRF_RE.search(html)
-    assert match, "no csrf_token field in the page"
-    return match.group(1)
 
 
 def row_counts(app) -> dict[str, int]:
@@ -68,7 +55,7 @@ class Walker:
         r = self.client.post(
             "/consent",
             data={
-                "csrf_token": csrf(page.text),
+                "csrf_token": csrf_from(page.text),
                 "consent": "yes",
                 "screen_width": width,
                 "screen_height": height,
@@ -93,14 +80,16 @@ class Walker:
     def pass_sound_check(self) -> str:
         page = self.client.get("/p/instructions")
         beeps = self.participant().sound_check_beeps
-        r = self.client.post("/p/instructions", data={"csrf_token": csrf(page.text), "beeps": str(beeps)})
+        r = self.client.post(
+            "/p/instructions", data={"csrf_token": csrf_from(page.text), "beeps": str(beeps)}
+        )
         assert r.status_code == 302, r.text
         return r.headers["Location"]
 
     def open_trial(self, index: int) -> dict:
         r = self.client.get(f"/p/trial/{index}")
         assert r.status_code == 200, (r.status_code, r.headers.get("Location"))
-        return trial_config(r.text)
+        return trial_config_from(r.text)
 
     def token(self) -> str:
         """The session's CSRF token, as every page carries it in <meta name="csrf-token">; read once, since it
@@ -126,7 +115,7 @@ class Walker:
         page = self.client.get(f"/p/check/{check_id}")
         assert page.status_code == 200, page.status_code
         r = self.client.post(
-            f"/p/check/{check_id}", data={"csrf_token": csrf(page.text), "answer": str(answer)}
+            f"/p/check/{check_id}", data={"csrf_token": csrf_from(page.text), "answer": str(answer)}
         )
         assert r.status_code == 302, r.text
         return r.headers["Location"]

@@ -1,7 +1,9 @@
-"""Browser tests of the trial player (static/js/trial.js) in Debian's chromium, driven by Playwright.
+"""Browser tests of the trial player (static/js/trial.js and its modules in static/js/player/) in Debian's
+chromium, driven by Playwright.
 
-Two parts: the player's BVH loading, checked joint by joint against a forward kinematics written here on every
-real file of ../shared/data/bvh, and whole participant sessions on the live study app of tests/study/conftest.
+Two parts: the player's modules in a page without a server (BVH loading, checked joint by joint against a
+forward kinematics written here on every real file of ../shared/data/bvh, and the event log's limits), and
+whole participant sessions and the researcher's preview on the live study app of tests/study/conftest.
 """
 
 from __future__ import annotations
@@ -18,7 +20,14 @@ import numpy as np
 import pytest
 import soundfile as sf
 from PIL import Image
+from playwright.sync_api import sync_playwright
 from scipy.spatial.transform import Rotation
+from sqlalchemy import select
+
+from study.auth import DEFAULT_USERNAME
+from study.db import get_session
+from study.design import ARRANGEMENTS
+from study.models import Event, Participant, Trial
 
 pytestmark = pytest.mark.browser
 
@@ -50,8 +59,6 @@ def browser() -> Iterator[object]:
         pytest.skip(
             f"{THREE_DIR} is absent: `npm ci` (or `make node-env`) installs three.js from package-lock.json"
         )
-    from playwright.sync_api import sync_playwright
-
     with sync_playwright() as playwright:
         chromium = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         yield chromium
@@ -59,7 +66,7 @@ def browser() -> Iterator[object]:
 
 
 # ----------------------------------------------------------------------------------------------------------
-# Part 1: the player's BVH loading, in a page served from the checkout by request interception (no server).
+# Part 1: the player's modules, in a page served from the checkout by request interception (no server).
 
 HARNESS_ORIGIN = "http://player.test"
 HARNESS_HTML = """<!doctype html><html><head><meta charset="utf-8">
@@ -68,7 +75,8 @@ HARNESS_HTML = """<!doctype html><html><head><meta charset="utf-8">
 
 # Pose every named joint at the given frames with the player's own Character (its mixer and its setTime).
 POSE_JS = """async ({text, source, frames}) => {
-  const { parseMotion, Character } = await import('/static/js/trial.js');
+  const { parseMotion } = await import('/static/js/player/bvh.js');
+  const { Character } = await import('/static/js/player/stage.js');
   const motion = parseMotion(text, source);
   const character = new Character(motion);
   const joints = motion.bones.filter((bone) => bone.name !== '');
@@ -81,7 +89,7 @@ POSE_JS = """async ({text, source, frames}) => {
 }"""
 
 PARSE_ERROR_JS = """async ({text, source}) => {
-  const { parseMotion } = await import('/static/js/trial.js');
+  const { parseMotion } = await import('/static/js/player/bvh.js');
   try { parseMotion(text, source); } catch (error) { return `${error.name}: ${error.message}`; }
   return null;
 }"""
@@ -288,18 +296,99 @@ def test_bad_bvh_is_refused_naming_line_and_numbers(harness, text: str, message:
     assert message in error
 
 
+# The event log with stand-ins for the network: fetch never answers (so the queue builds up behind the one
+# request in flight) and sendBeacon records what it is given. Returns each request, in order, or the error.
+EVENT_LOG_JS = """async ({limits, types}) => {
+  const { EventLog } = await import('/static/js/player/events.js');
+  const requests = [];
+  const pageFetch = window.fetch;
+  const pageBeacon = navigator.sendBeacon;
+  window.fetch = (url, init) => {
+    requests.push({ via: 'fetch', url, body: JSON.parse(init.body) });
+    return new Promise(() => {});
+  };
+  navigator.sendBeacon = (url, blob) => {
+    requests.push({ via: 'beacon', url, blob });
+    return true;
+  };
+  try {
+    const log = new EventLog('/p/trial/0/events', 'token', limits);
+    types.forEach((type, k) => log.log(type, k / 10));
+    log.beacon();
+  } catch (error) {
+    return `${error.name}: ${error.message}`;
+  } finally {
+    window.fetch = pageFetch;
+    navigator.sendBeacon = pageBeacon;
+  }
+  for (const request of requests) {
+    if (request.blob) request.body = JSON.parse(await request.blob.text());
+    delete request.blob;
+  }
+  return requests;
+}"""
+# The log takes whatever names the config lists; these are the test's own, not a copy of the server's list.
+LOGGED_TYPES = ["play", "pause", "ended", "replay", "visibility_hidden", "visibility_visible"]
+
+
+def test_event_log_sends_batches_no_larger_than_the_servers_limit(harness) -> None:
+    types = ["play", "visibility_hidden", "pause", "visibility_visible", "play", "ended", "replay"]
+    limits = {"event_types": LOGGED_TYPES, "max_events_per_batch": 2}
+    requests = harness.evaluate(EVENT_LOG_JS, {"limits": limits, "types": types})
+    # The second event fills a batch, which goes out by fetch; the rest wait behind it and leave by beacon.
+    assert [(r["via"], len(r["body"]["events"])) for r in requests] == [
+        ("fetch", 2),
+        ("beacon", 2),
+        ("beacon", 2),
+        ("beacon", 1),
+    ]
+    assert [e["type"] for r in requests for e in r["body"]["events"]] == types  # each once, in order
+    assert [e["audio_time_s"] for r in requests for e in r["body"]["events"]] == [k / 10 for k in range(7)]
+    assert {r["url"] for r in requests} == {"/p/trial/0/events"}
+    assert [r["body"].get("csrf_token") for r in requests] == [None, "token", "token", "token"]
+
+
+@pytest.mark.parametrize(
+    ("limits", "types", "message"),
+    [
+        (None, [], "Error: #trial-config limits: missing (got null)"),
+        (
+            {"max_events_per_batch": 200},
+            [],
+            "Error: #trial-config limits.event_types: must be a non-empty list of names, got undefined",
+        ),
+        (
+            {"event_types": LOGGED_TYPES, "max_events_per_batch": 0},
+            [],
+            "Error: #trial-config limits.max_events_per_batch: must be a whole number >= 1, got 0",
+        ),
+        (
+            {"event_types": ["play", "ended"], "max_events_per_batch": 200},
+            ["pause"],
+            'Error: event type "pause" is not one the server takes: play, ended',
+        ),
+    ],
+)
+def test_event_log_refuses_missing_limits_and_unknown_types(harness, limits, types, message: str) -> None:
+    error = harness.evaluate(EVENT_LOG_JS, {"limits": limits, "types": types})
+    assert isinstance(error, str), f"the event log accepted limits {limits} and types {types}: {error}"
+    assert error.startswith(message)
+
+
 # ----------------------------------------------------------------------------------------------------------
-# Part 2: participant sessions on the live study app.
+# Part 2: participant sessions and the researcher's preview on the live study app.
 
 CONDITION_NAMES = ("original", "predicted", "mismatched")
 POSITIONS = ("left", "centre", "right")
 QUESTIONS = ("Q1", "Q2", "Q3")
 DEFINITION = json.loads((REPO / "study" / "definitions" / "paper.json").read_text())
-# After every frame the page draws, record the player's state with the audio context's own clock, read at that
-# moment. `window.__holdAt = t` hides the page (as a tab switch does) in the first frame at audio time >= t:
-# done in the page, because a round trip through Playwright can take longer than a clip here.
+# After every animation frame the page runs (counted in `window.__ticks`), record the player's state with the
+# audio context's own clock, read at that moment. `window.__holdAt = t` hides the page (as a tab switch does)
+# in the first frame at audio time >= t: done in the page, because a round trip through Playwright can take
+# longer than a clip here.
 SAMPLER_JS = """
 window.__samples = [];
+window.__ticks = 0;
 window.__holdAt = null;
 window.__contexts = [];
 const PageAudioContext = window.AudioContext;
@@ -332,10 +421,12 @@ const afterFrame = () => {
 const pageRequestAnimationFrame = window.requestAnimationFrame.bind(window);
 window.requestAnimationFrame = (callback) => pageRequestAnimationFrame((timestamp) => {
   callback(timestamp);
+  window.__ticks += 1;
   afterFrame();
 });
 """
-# Scene background of the viewports (STAGE_STYLE.background in trial.js); figure pixels are far from it.
+# Scene background of the viewports (STAGE_STYLE.background in static/js/player/stage.js); figure pixels are
+# far from it.
 STAGE_BACKGROUND_RGB = np.array([0xE4, 0xE4, 0xE2])
 
 
@@ -352,6 +443,22 @@ def count_beeps(wav_bytes: bytes) -> int:
     energy = np.abs(signal[: n_frames * frame_n]).reshape(n_frames, frame_n).max(axis=1)  # (frames,)
     loud = energy > 0.1 * energy.max()
     return int(np.count_nonzero(loud[1:] & ~loud[:-1]) + int(loud[0]))
+
+
+# A joint travelling this fraction of the figure's height moves it by about a pixel on the test's canvas.
+VISIBLE_TRAVEL = 0.005
+
+
+def joint_travel(text: str, times_s: tuple[float, float]) -> float:
+    """How far the farthest-moving joint of a BVH motion travels between two times, as a fraction of the
+    figure's height (the forward kinematics above, at the frames nearest those times)."""
+    lines = text.splitlines()
+    frame_time_s = float(next(line for line in lines if line.strip().startswith("Frame Time")).split(":")[1])
+    n_frames = len(motion_rows(lines))
+    frames = [min(round(t / frame_time_s), n_frames - 1) for t in times_s]
+    _, positions = reference_positions(text, frames)  # (2, J, 3)
+    height = np.ptp(positions[0, :, 1])
+    return float(np.linalg.norm(positions[1] - positions[0], axis=1).max() / height)
 
 
 def figure_pixels(png: bytes) -> tuple[np.ndarray, list[int]]:
@@ -443,11 +550,6 @@ def check_sync(samples: list[dict], where: str, *, uninterrupted: bool) -> None:
 
 def logged_events(app, public_id: str) -> dict[int, list[str]]:
     """The playback events the server stored for one participant, per trial index, in client-time order."""
-    from sqlalchemy import select
-
-    from study.db import get_session
-    from study.models import Event, Participant, Trial
-
     with app.app_context():
         rows = get_session().execute(
             select(Trial.trial_index, Event.type)
@@ -473,6 +575,9 @@ def played_to_end(page) -> None:
     )
 
 
+HOLD_TICKS = 24
+
+
 def hold_and_shoot(
     page, at_s: float, stage_box: dict, *, artifact: Path | None = None
 ) -> tuple[float, bytes]:
@@ -483,12 +588,19 @@ def hold_and_shoot(
     page.evaluate(f"window.__holdAt = {at_s}")
     page.wait_for_function("document.visibilityState === 'hidden' && window.trialState.frames > 0")
     page.wait_for_function("document.getElementById('play').getAttribute('aria-disabled') === 'false'")
-    held = page.evaluate("window.trialState")
-    page.wait_for_timeout(400)
-    still = page.evaluate("window.trialState")
+    held, held_context_s, held_ticks = page.evaluate(
+        "[window.trialState, window.__contexts[0].currentTime, window.__ticks]"
+    )
+    # Give the player's frame loop HOLD_TICKS more frames (about 0.4 s at 60 Hz), each a chance to move the
+    # pose; polled by timer, since Playwright's own rAF polling would run through the counting wrapper.
+    page.wait_for_function("(n) => window.__ticks >= n", arg=held_ticks + HOLD_TICKS, polling=50)
+    still, still_context_s = page.evaluate("[window.trialState, window.__contexts[0].currentTime]")
     assert not still["ended"], f"the clip ended before the hold at {at_s} s"
     assert still["audioTime"] == held["audioTime"] and still["mixerTimes"] == held["mixerTimes"], (
         f"the clock ran on while the page was hidden: {held['audioTime']} -> {still['audioTime']}"
+    )
+    assert still_context_s == held_context_s, (
+        f"the sound ran on while the page was hidden: context {held_context_s} -> {still_context_s} s"
     )
     shot = page.screenshot(clip=stage_box)
     if artifact is not None:
@@ -499,6 +611,7 @@ def hold_and_shoot(
     return still["audioTime"], shot
 
 
+@pytest.mark.slow  # trains the demo model (tests/conftest.py `demo_run`) and plays 15 trials: minutes
 def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
     browser, demo_live_server, tmp_path: Path
 ) -> None:
@@ -560,9 +673,17 @@ def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
             )
             changed = np.abs(rgb_a - rgb_b).max(axis=2) > 40
             moved = [int(changed[:, cols].sum()) for cols in np.array_split(np.arange(changed.shape[1]), 3)]
-            assert min(moved) > 200, (
-                f"pixels changed per third between {t_first:.2f} s and {t_second:.2f} s: {moved}"
-            )
+            # Each figure that moves between the two times must be seen to move. The tiny model's predicted
+            # motion can stand all but still (under 0.1% of the height for some utterances), so which thirds
+            # must change is read off the files this trial shows, by the forward kinematics above.
+            motions = [page.request.get(f"{live_server.url}{url}").text() for url in config["motion_urls"]]
+            moves = [joint_travel(text, (t_first, t_second)) for text in motions]
+            assert max(moves) > VISIBLE_TRAVEL, f"{where}: no motion moves between {t_first} and {t_second} s"
+            for position, travel, n_changed in zip(POSITIONS, moves, moved, strict=True):
+                assert travel <= VISIBLE_TRAVEL or n_changed > 200, (
+                    f"{where}: the {position} figure's joints travel {travel:.3f} of its height between"
+                    f" {t_first:.2f} s and {t_second:.2f} s, yet only {n_changed} pixels changed: {moved}"
+                )
         played_to_end(page)
         assert radios_state(page) == [63, 0], f"{where}: ratings still locked after the end"
         assert page.is_enabled("#submit")
@@ -594,9 +715,9 @@ def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
     context.close()
 
     out = tmp_path / "ratings.csv"
-    # `flask --app study export OUT.csv`, as the researcher runs it (the flask command pushes an app context).
+    # `flask --app study export -o OUT.csv`, as the researcher runs it (the command pushes an app context).
     with live_server.app.app_context():
-        result = live_server.app.test_cli_runner().invoke(args=["export", str(out)])
+        result = live_server.app.test_cli_runner().invoke(args=["export", "-o", str(out)])
     assert result.exit_code == 0, result.output
     rows = [r for r in csv.DictReader(out.open(newline="")) if r["participant_id"] == pid]
     assert len(rows) == 135
@@ -701,7 +822,7 @@ def test_submit_shows_refusals_and_retries_failures_keeping_the_answers(
     context.close()
     out = tmp_path / "ratings.csv"
     with live_server.app.app_context():
-        assert live_server.app.test_cli_runner().invoke(args=["export", str(out)]).exit_code == 0
+        assert live_server.app.test_cli_runner().invoke(args=["export", "-o", str(out)]).exit_code == 0
     rows = [r for r in csv.DictReader(out.open(newline="")) if r["participant_id"] == pid]
     assert sorted((r["position"], r["question"], int(r["rating"])) for r in rows) == sorted(
         (p, q, expected_rating(0, p, q)) for p in POSITIONS for q in QUESTIONS
@@ -760,3 +881,26 @@ def test_a_broken_motion_file_is_reported_and_logged(browser, live_server) -> No
     pid = participant_id(context, live_server.app)
     context.close()
     assert logged_events(live_server.app, pid)[0][0] == "load_error"
+
+
+def test_researcher_preview_plays_in_the_same_player(browser, live_server) -> None:
+    """The preview (conditions named) runs the participant's player: it loads, plays, unlocks and submits."""
+    manifest = json.loads((live_server.stimuli_dir / "manifest.json").read_text())
+    utterance = manifest["utterances"][0]["utterance"]
+    arrangement = len(ARRANGEMENTS) - 1
+    credentials = {"username": DEFAULT_USERNAME, "password": live_server.app.config["RESEARCHER_PASSWORD"]}
+    context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT, http_credentials=credentials)
+    page = context.new_page()
+    page.goto(f"{live_server.url}/researcher/preview/{utterance}/{arrangement}")
+    shown = page.eval_on_selector_all(".preview-condition", "spans => spans.map((span) => span.textContent)")
+    assert shown == [f"({DEFINITION['conditions'][i]})" for i in ARRANGEMENTS[arrangement]]
+    page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)
+    assert radios_state(page) == [63, 63]
+    page.click("#play")
+    played_to_end(page)
+    assert radios_state(page) == [63, 0]
+    answer_with_mouse(page, 0)
+    with page.expect_navigation():
+        page.click("#submit")
+    assert urlparse(page.url).path == "/researcher/"
+    context.close()

@@ -4,6 +4,7 @@ lists the app really allocates to 60 simulated participants, and balance under c
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 
@@ -11,10 +12,15 @@ import pytest
 from sqlalchemy import select
 from studyflow import Walker
 
-from study.allocation import active_study, start_participant
-from study.db import get_session
+from study import create_app
+from study.active import active_study
+from study.allocation import start_participant
+from study.db import get_session, init_db
+from study.definition import DEFAULT_DEFINITION
 from study.design import ARRANGEMENTS, DesignError, arrangements, n_lists, trial_order
+from study.manifest import load_stimuli
 from study.models import Participant, Stimulus, Trial, TrialSlot, Utterance
+from study.testing import app_config
 
 N_TRIALS = 15
 
@@ -122,15 +128,6 @@ def test_lists_stay_balanced_under_concurrent_starts(app):
 
 
 def test_design_c_through_the_app_fills_every_cell_five_times(tmp_path, stimuli_dir):
-    import json
-
-    from conftest import app_config
-
-    from study import create_app
-    from study.db import init_db
-    from study.definition import DEFAULT_DEFINITION
-    from study.manifest import load_stimuli
-
     definition = json.loads(DEFAULT_DEFINITION.read_text(encoding="utf-8"))
     definition["design"] = "C"
     path = tmp_path / "design-c.json"

@@ -6,16 +6,20 @@ the `ratings_export` view, and the CLI commands (init-db, load-stimuli, export, 
 from __future__ import annotations
 
 import csv
+import json
 from collections import Counter
 from datetime import datetime
 
-from conftest import write_stimulus_folder
 from sqlalchemy import select, text
 from studyflow import Walker, answers
 
+from contracts import EXPORT_SPEC, export_row_problems
+from study import create_app
 from study.db import get_session, study_db
-from study.export import EXPORT_COLUMNS
+from study.definition import DEFAULT_DEFINITION
+from study.export import EXPORT_COLUMNS, export_rows
 from study.models import Participant, Researcher, Stimulus, Trial, TrialSlot
+from study.testing import write_stimulus_folder
 
 CONTRACT_COLUMNS = [
     "participant_id", "list_id", "trial_index", "utterance_id", "position", "condition", "question", "rating",
@@ -55,7 +59,10 @@ def test_export_csv_holds_135_rows_per_complete_participant(app, runner, tmp_pat
         pid: 135 for pid in complete_ids
     }
     assert per_participant[partial.public_id()] == 9
-    for r in rows:
+    integers = [c.name for c in EXPORT_SPEC if c.type == "integer"]
+    for line, r in enumerate(rows, start=2):
+        typed = r | {c: int(r[c]) for c in integers}
+        assert export_row_problems(typed, source=f"ratings.csv:{line}") == []
         assert r["position"] in {"left", "centre", "right"}
         assert r["condition"] in {"original", "predicted", "mismatched"}
         assert r["question"] in {"Q1", "Q2", "Q3"} and 1 <= int(r["rating"]) <= 7
@@ -85,15 +92,11 @@ def test_export_condition_is_what_was_shown_at_that_position(app):
                 .where(Participant.public_id == w.public_id())
             )
         }
-        from study.export import export_rows
-
         exported = {(r["trial_index"], r["position"]): r["condition"] for r in export_rows()}
     assert exported == shown and len(shown) == 45
 
 
 def test_cli_init_db_load_stimuli_and_password(tmp_path, stimuli_dir, monkeypatch):
-    from study import create_app
-
     app = create_app({"TESTING": True, "DATABASE_URL": f"sqlite:///{tmp_path / 'cli.db'}"})
     runner = app.test_cli_runner()
     assert runner.invoke(args=["init-db"]).exit_code == 0
@@ -104,9 +107,9 @@ def test_cli_init_db_load_stimuli_and_password(tmp_path, stimuli_dir, monkeypatc
     assert again.exit_code == 0 and "nothing changed" in again.output
     other = write_stimulus_folder(tmp_path / "other", study_id="other")
     refused = runner.invoke(args=["load-stimuli", str(other)])
-    assert refused.exit_code != 0 and "refusing to load 'other'" in refused.output
+    assert refused.exit_code == 1 and "refusing to load 'other'" in refused.output
     missing = runner.invoke(args=["load-stimuli", str(tmp_path / "nope.json")])
-    assert missing.exit_code != 0 and "no such manifest file" in missing.output
+    assert missing.exit_code == 1 and "no such manifest file" in missing.output
     monkeypatch.setenv("STUDY_RESEARCHER_PASSWORD", "from the environment")
     stored = runner.invoke(args=["set-researcher-password", "--username", "lab"])
     assert stored.exit_code == 0, stored.output
@@ -114,7 +117,7 @@ def test_cli_init_db_load_stimuli_and_password(tmp_path, stimuli_dir, monkeypatc
     prompted = runner.invoke(args=["set-researcher-password"], input="typed password 1\ntyped password 1\n")
     assert prompted.exit_code == 0, prompted.output
     short = runner.invoke(args=["set-researcher-password"], input="short\nshort\n")
-    assert short.exit_code != 0 and "at least 12 characters" in short.output
+    assert short.exit_code == 1 and "at least 12 characters" in short.output
     with app.app_context():
         users = {r.username: r.password_hash for r in get_session().scalars(select(Researcher))}
     assert set(users) == {"lab", "researcher"}
@@ -126,11 +129,6 @@ def test_cli_init_db_load_stimuli_and_password(tmp_path, stimuli_dir, monkeypatc
 
 
 def test_definition_from_environment_is_validated(tmp_path, stimuli_dir, monkeypatch):
-    import json
-
-    from study import create_app
-    from study.definition import DEFAULT_DEFINITION
-
     bad = json.loads(DEFAULT_DEFINITION.read_text())
     bad["design"] = "Z"
     path = tmp_path / "bad.json"
@@ -141,6 +139,6 @@ def test_definition_from_environment_is_validated(tmp_path, stimuli_dir, monkeyp
     runner.invoke(args=["init-db"])
     result = runner.invoke(args=["load-stimuli", str(stimuli_dir / "manifest.json")])
     assert (
-        result.exit_code != 0 and f"{path}: design: must be one of ['A', 'B', 'C'], got 'Z'" in result.output
+        result.exit_code == 1 and f"{path}: design: must be one of ['A', 'B', 'C'], got 'Z'" in result.output
     )
     app.extensions["study_db"].engine.dispose()

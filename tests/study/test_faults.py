@@ -1,18 +1,17 @@
 """Faults of the study server, on SQLite and PostgreSQL: gunicorn killed with SIGKILL mid-study and started
 again (every confirmed answer kept, each participant resumes at its first unanswered trial); the database
 unreachable, locked, read-only or full (503 with a clear message, nothing half-written, the retry then saves).
+The server's lifecycle and the simulated participants are the load bench's (bench/server.py,
+bench/load_participant.py).
 """
 
 from __future__ import annotations
 
 import concurrent.futures
 import html
-import importlib.util
 import resource
-import signal
 import socket
 import sqlite3
-import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -25,34 +24,28 @@ from sqlalchemy import create_engine, event, make_url, select
 from studyflow import Walker, answers, row_counts
 
 import study.db
+from bench.load_check import verify
+from bench.load_config import LoadConfig
+from bench.load_participant import Recorder, SimParticipant
+from bench.server import Launch, database, free_port, start_server
 from study import create_app
 from study.db import init_db, make_engine
 from study.definition import load_definition
 from study.i18n import MESSAGES
 from study.manifest import load_stimuli
 from study.models import Participant, Rating, Trial
+from study.testing import PG_ADMIN_URL, app_config
 
-REPO = Path(__file__).resolve().parents[2]
-
-
-def _load_bench():
-    """bench/load.py: the same server launcher and simulated participants as the load test."""
-    path = REPO / "bench" / "load.py"
-    spec = importlib.util.spec_from_file_location("study_load_bench", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-bench = _load_bench()
+POSTGRES = pytest.mark.postgres
+# a deadline for what takes seconds on an idle machine: only a hang reaches it
+PROGRESS_TIMEOUT_S = 240.0
 
 
 @contextmanager
 def fresh_database(kind: str, tmp_path: Path) -> Iterator[str]:
     if kind == "postgres":
         skip_unless_reachable()
-    with bench.database(kind, tmp_path) as url:
+    with database(kind, tmp_path) as url:
         yield url
 
 
@@ -89,10 +82,11 @@ def confirmed_answers(outcomes) -> dict[tuple[str, int, str, str], int]:
     }
 
 
-@pytest.mark.parametrize("kind", ["sqlite", "postgres"])
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["sqlite", pytest.param("postgres", marks=POSTGRES)])
 def test_sigkill_mid_study_keeps_every_confirmed_answer_and_resumes(kind, tmp_path, stimuli_dir):
     definition, _ = load_definition()
-    config = bench.LoadConfig(
+    config = LoadConfig(
         participants=3,
         think_scale=0.01,
         abandon_fraction=0.0,
@@ -101,28 +95,24 @@ def test_sigkill_mid_study_keeps_every_confirmed_answer_and_resumes(kind, tmp_pa
         max_duration_s=300,
     )
     with fresh_database(kind, tmp_path) as url:
-        port = bench.free_port()
         app = _app(url, stimuli_dir)  # init-db and load-stimuli here: gunicorn alone starts faster
         app.extensions["study_db"].engine.dispose()
-
-        def start():
-            return bench.start_server(
+        server = start_server(
+            Launch(
                 database_url=url,
                 stimuli_dir=stimuli_dir,
                 workdir=tmp_path,
                 secret_key="the-same-key-across-restarts-" + "0" * 32,
                 workers=2,
                 threads=2,
-                port=port,
                 through_serve_sh=False,
             )
-
-        server = start()
+        )
         base = server.url
-        recorder = bench.Recorder()
+        recorder = Recorder()
         deadline = time.monotonic() + config.max_duration_s
         # one participant walked by hand to trial 3, to check where it resumes after the crash
-        walker = bench.SimParticipant(999, base, config, definition, recorder, deadline)
+        walker = SimParticipant(999, base, config, definition, recorder, deadline)
         assert walker.enter() == "/p/"
         assert (
             walker.follow(walker.request("GET", "/p/", expect=(302,)).headers["Location"])
@@ -132,21 +122,22 @@ def test_sigkill_mid_study_keeps_every_confirmed_answer_and_resumes(kind, tmp_pa
         for index in range(3):
             assert loc == f"/p/trial/{index}", loc
             loc = walker.trial(index)
-        sims = [bench.SimParticipant(i, base, config, definition, recorder, deadline) for i in range(3)]
+        sims = [SimParticipant(i, base, config, definition, recorder, deadline) for i in range(3)]
         pool = concurrent.futures.ThreadPoolExecutor(max_workers=len(sims))
         try:
             futures = [pool.submit(s.run, 0.1 * i) for i, s in enumerate(sims)]
-            while sum(len(s.outcome.confirmed) for s in sims) < 6:
-                assert time.monotonic() < deadline and not any(f.done() for f in futures), "no progress"
-                time.sleep(0.05)
-            server.stop(signal.SIGKILL)  # master and workers at once, requests in flight
+            # the three walked by hand plus six of the simulated participants' trials, then the crash
+            assert recorder.wait_confirmed(3 + 6, PROGRESS_TIMEOUT_S), [
+                f.result() for f in futures if f.done()
+            ]
+            server.kill()  # master and workers at once, requests in flight
             killed_at = {s.outcome.pid: dict(s.outcome.confirmed) for s in sims}
             before_restart = confirmed_answers([walker.outcome, *[s.outcome for s in sims]])
             stored = stored_answers(url)
             lost = [k for k, v in before_restart.items() if stored.get(k) != v]
             assert not lost, f"confirmed answers missing after SIGKILL: {lost[:5]}"
 
-            server = start()
+            server = server.restart()  # the same port: the participants' retries reach it
             resumed = walker.request("GET", "/p/", expect=(302,)).headers["Location"]
             assert walker.follow(resumed) == "/p/trial/3"
             outcomes = [f.result(timeout=config.max_duration_s) for f in futures]
@@ -155,7 +146,7 @@ def test_sigkill_mid_study_keeps_every_confirmed_answer_and_resumes(kind, tmp_pa
         server.stop()
         engine = make_engine(url)
         try:
-            verification = bench.verify(engine, [walker.outcome, *outcomes], definition)
+            verification = verify(engine, [walker.outcome, *outcomes], definition)
         finally:
             engine.dispose()
     assert [o.state for o in outcomes] == ["completed"] * len(sims), [o.detail for o in outcomes]
@@ -176,7 +167,7 @@ class TcpProxy:
 
     def __init__(self, target: tuple[str, int]) -> None:
         self.target = target
-        self.port = bench.free_port()
+        self.port = free_port()
         self.sockets: list[socket.socket] = []
         self.lock = threading.Lock()
         self.listener: socket.socket | None = None
@@ -232,7 +223,7 @@ class TcpProxy:
 
 
 def _app(url: str, stimuli_dir: Path):
-    app = create_app({"TESTING": True, "DATABASE_URL": url, "SECRET_KEY": "fault-tests", "STIMULI_DIR": None})
+    app = create_app(app_config(url))
     with app.app_context():
         init_db()
         load_stimuli(stimuli_dir / "manifest.json")
@@ -278,7 +269,7 @@ def outage_scenario(
         with _postgres_app(tmp_path, stimuli_dir, via_proxy=False) as (app, _):
             engine = app.extensions["study_db"].engine
             name = engine.url.database
-            admin = create_engine(bench.PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
+            admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
 
             def read_only(on: bool) -> None:
                 with admin.connect() as conn:
@@ -348,7 +339,13 @@ def outage_scenario(
             engine.dispose()
 
 
-OUTAGES = ["postgres-unreachable", "postgres-read-only", "sqlite-locked", "sqlite-read-only", "sqlite-full"]
+OUTAGES = [
+    pytest.param("postgres-unreachable", marks=POSTGRES),
+    pytest.param("postgres-read-only", marks=POSTGRES),
+    "sqlite-locked",
+    "sqlite-read-only",
+    "sqlite-full",
+]
 
 
 @pytest.mark.parametrize("kind", OUTAGES)

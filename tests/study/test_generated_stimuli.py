@@ -8,13 +8,14 @@ import subprocess
 import sys
 
 import numpy as np
-from conftest import make_app
+import pytest
 from sqlalchemy import select
 from studyflow import POSITIONS, QUESTIONS, Walker
 
 from study.db import get_session
 from study.export import export_csv
 from study.models import Participant, Trial
+from study.testing import make_app
 
 # the ratings the simulated participants give: original > mismatched > predicted, as in the paper
 MEAN_RATING = {"original": 5.5, "mismatched": 4.0, "predicted": 2.5}
@@ -30,6 +31,7 @@ def _conditions_by_trial(app, public_id: str) -> dict[int, dict[str, str]]:
         return {t.trial_index: {slot.position: slot.stimulus.condition for slot in t.slots} for t in trials}
 
 
+@pytest.mark.slow  # stimulus_set trains a small model first (tests/conftest.py)
 def test_generated_stimuli_run_through_the_study_into_the_report(stimulus_set, tmp_path):
     folder, manifest = stimulus_set
     app = make_app(f"sqlite:///{tmp_path / 'study.db'}", folder)  # load-stimuli re-verifies every sha256

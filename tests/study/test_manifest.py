@@ -9,12 +9,12 @@ import shutil
 from pathlib import Path
 
 import pytest
-from conftest import write_stimulus_folder
 from sqlalchemy import func, select
 
 from study.db import get_session
 from study.manifest import ManifestError, load_stimuli
 from study.models import Stimulus, Study
+from study.testing import write_stimulus_folder
 
 
 @pytest.fixture

@@ -8,11 +8,16 @@ from __future__ import annotations
 from datetime import timedelta
 
 import pytest
+from itsdangerous import URLSafeTimedSerializer
 from sqlalchemy import select, update
-from studyflow import Walker, answers, csrf, row_counts
+from sqlalchemy.exc import OperationalError
+from studyflow import Walker, answers, row_counts
 
+import study.participant as participant
+from study import create_app
 from study.db import get_session, write_transaction
-from study.models import Event, Participant, Rating, Trial, TrialSlot, utcnow
+from study.models import Event, Participant, Rating, Study, Trial, TrialSlot, utcnow
+from study.testing import csrf_from
 
 
 def _at_first_trial(app, **params) -> Walker:
@@ -48,7 +53,13 @@ def test_trial_page_follows_the_contract_and_hides_conditions(app):
     config = w.open_trial(0)
     assert set(config) == {
         "trial_index", "n_trials", "audio_url", "motion_urls", "prefetch", "submit_url", "events_url",
-        "csrf_token", "lang", "text",
+        "csrf_token", "lang", "text", "limits",
+    }  # fmt: skip
+    # the limits the server enforces on the events, from their one definition (study/payload.py)
+    assert config["limits"] == {
+        "event_types": ["play", "pause", "ended", "replay", "visibility_hidden", "visibility_visible",
+                        "load_error"],
+        "max_events_per_batch": 200,
     }  # fmt: skip
     assert config["submit_url"] == "/p/trial/0" and config["events_url"] == "/p/trial/0/events"
     assert len(config["motion_urls"]) == 3 and config["prefetch"] is not None
@@ -203,8 +214,6 @@ def test_expired_reservation_is_refused_and_frees_the_list(app):
 
 def _signed(app, walker: Walker) -> str:
     """A valid CSRF token for the walker's session, made the way flask-wtf signs the session's raw token."""
-    from itsdangerous import URLSafeTimedSerializer
-
     with walker.client.session_transaction() as sess:
         raw = sess["csrf_token"]
     return URLSafeTimedSerializer(app.config["SECRET_KEY"], salt="wtf-csrf-token").dumps(raw)
@@ -241,7 +250,7 @@ def test_attention_check_comes_after_five_trials_and_failing_excludes(app):
 
 def test_consent_requires_the_box_and_a_large_enough_window(app):
     client = app.test_client()
-    token = csrf(client.get("/").text)
+    token = csrf_from(client.get("/").text)
     no_box = client.post("/consent", data={"csrf_token": token, "screen_width": 1280, "screen_height": 800})
     assert no_box.status_code == 400
     small = client.post(
@@ -260,7 +269,9 @@ def test_sound_check_needs_the_right_count_and_draws_a_new_one(app):
     beeps = w.participant().sound_check_beeps
     wav = w.client.get("/p/sound-check.wav")
     assert wav.status_code == 200 and wav.data[:4] == b"RIFF"
-    wrong = w.client.post("/p/instructions", data={"csrf_token": csrf(page.text), "beeps": str(beeps + 1)})
+    wrong = w.client.post(
+        "/p/instructions", data={"csrf_token": csrf_from(page.text), "beeps": str(beeps + 1)}
+    )
     assert wrong.status_code == 400
     assert w.participant().sound_check_passed_at is None and w.participant().sound_check_attempts == 1
     assert w.client.get("/p/trial/0").headers["Location"] == "/p/instructions"
@@ -292,7 +303,7 @@ def test_a_retried_consent_resumes_the_participant_it_started(app):
     first.start()
     # the retry from a jar that never got the lost response's cookie (its form came from a bare entry page)
     retry = app.test_client()
-    form = {"csrf_token": csrf(retry.get("/").text), "consent": "yes", "screen_width": 1280}
+    form = {"csrf_token": csrf_from(retry.get("/").text), "consent": "yes", "screen_width": 1280}
     r = retry.post("/consent", data=form | {"screen_height": 800} | ids)
     assert r.status_code == 302 and r.headers["Location"] == "/p/"
     with retry.session_transaction() as sess:
@@ -339,6 +350,22 @@ def test_events_are_logged_with_header_or_body_token(app):
     assert types == ["play", "ended", "visibility_hidden"]
 
 
+def test_the_event_limits_in_the_config_are_the_ones_enforced(app):
+    w = _at_first_trial(app)
+    config = w.open_trial(0)
+    limits, headers = config["limits"], {"X-CSRFToken": config["csrf_token"]}
+    n = limits["max_events_per_batch"]
+    batch = [
+        {"type": t, "t_client_ms": float(i), "audio_time_s": 0.0} for i, t in enumerate(limits["event_types"])
+    ]
+    full = (batch * (n // len(batch) + 1))[:n]
+    assert w.client.post(config["events_url"], json={"events": full}, headers=headers).status_code == 204
+    assert row_counts(app)["events"] == n
+    over = w.client.post(config["events_url"], json={"events": [*full, batch[0]]}, headers=headers)
+    assert over.status_code == 400 and over.json["detail"] == f"events: must be a list of 1..{n} events"
+    assert row_counts(app)["events"] == n
+
+
 def test_media_tokens_are_opaque_and_unique(app):
     w = _at_first_trial(app)
     with app.app_context():
@@ -363,16 +390,12 @@ def test_vendor_route_serves_only_inside_the_three_folder(app, tmp_path):
 
 def test_no_study_loaded_gives_a_clear_page(app):
     with app.app_context(), write_transaction() as s:
-        from study.models import Study
-
         s.execute(update(Study).values(is_active=False))
     r = app.test_client().get("/", headers={"Accept-Language": "en"})
     assert r.status_code == 503 and "No study is running" in r.text
 
 
 def test_server_error_shows_a_page_without_a_trace(app, monkeypatch):
-    import study.participant as participant
-
     def boom(*args, **kwargs):
         raise RuntimeError("database exploded at line 12")
 
@@ -409,10 +432,6 @@ def test_oversized_body_and_markup_in_url_parameters_are_harmless(app):
 
 
 def test_database_failure_on_save_is_a_503_to_retry_and_stores_nothing(app, monkeypatch):
-    from sqlalchemy.exc import OperationalError
-
-    import study.participant as participant
-
     w = _at_first_trial(app)
     before = row_counts(app)
     real = participant.write_transaction
@@ -430,8 +449,6 @@ def test_database_failure_on_save_is_a_503_to_retry_and_stores_nothing(app, monk
 
 
 def test_session_cookie_is_secure_httponly_and_lax_outside_testing(tmp_path, monkeypatch):
-    from study import create_app
-
     monkeypatch.delenv("STUDY_SESSION_COOKIE_SECURE", raising=False)
     served = create_app({"DATABASE_URL": f"sqlite:///{tmp_path / 'c.db'}", "SECRET_KEY": "k"})
     assert served.config["SESSION_COOKIE_SECURE"] is True

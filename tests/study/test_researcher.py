@@ -7,10 +7,10 @@ from __future__ import annotations
 import base64
 
 import pytest
-from conftest import RESEARCHER
-from studyflow import Walker, trial_config
+from studyflow import Walker
 
 from study.auth import AuthError, check_credentials, set_researcher_password
+from study.testing import RESEARCHER, trial_config_from
 
 
 def _basic(user: str, password: str) -> dict[str, str]:
@@ -69,7 +69,7 @@ def test_preview_shows_any_arrangement_with_conditions_and_stores_nothing(app):
     r = client.get("/researcher/preview/utt_0003/5", headers=AUTH)
     assert r.status_code == 200
     assert "left: mismatched | centre: predicted | right: original" in r.text
-    config = trial_config(r.text)
+    config = trial_config_from(r.text)
     for url in [config["audio_url"], *config["motion_urls"]]:
         assert client.get(url, headers=AUTH).status_code == 200
     body = {"answers": {p: {q: 4 for q in ("Q1", "Q2", "Q3")} for p in ("left", "centre", "right")},

@@ -7,24 +7,25 @@ folders.
 from __future__ import annotations
 
 import base64
-import html
 import importlib
 import json
 import re
 import sys
 
 import pytest
-from flask import Flask
+from flask import Flask, url_for
 from flask.sessions import SecureCookieSessionInterface
+from markupsafe import escape
 from sqlalchemy import select, update
 from studyflow import Walker, answers, row_counts
 
 import study.auth
 from study.auth import set_researcher_password
-from study.db import get_session, write_transaction
+from study.db import get_session, init_db, write_transaction
+from study.manifest import load_stimuli
 from study.models import Participant, Stimulus, Trial, TrialSlot
+from study.testing import RESEARCHER, csrf_from
 
-RESEARCHER = ("researcher", "fixture-only-password")  # tests/study/conftest.py stores this credential
 XSS = '<script>alert("x")</script>"><img src=x onerror=alert(1)>'
 
 
@@ -45,13 +46,19 @@ def researcher_urls(app) -> list[tuple[str, str]]:
     return out
 
 
+def url_for_endpoint(app, endpoint: str) -> str:
+    with app.test_request_context():
+        return url_for(endpoint)
+
+
 def test_every_researcher_route_refuses_a_missing_or_wrong_credential(app):
     client = app.test_client()
     urls = researcher_urls(app)
+    csrf_exempt = {url_for_endpoint(app, "researcher.preview_events")}
     assert ("GET", "/researcher/") in urls and ("GET", "/researcher/export.csv") in urls
     # a valid CSRF token of this browser, so that POSTs get past the CSRF check to the credential check
     entry = client.get("/")
-    token = re.search(r'name="csrf_token"[^>]*value="([^"]+)"', entry.text).group(1)
+    token = csrf_from(entry.text)
     wrong = {
         "none": {},
         "wrong password": basic(RESEARCHER[0], "not-the-password"),
@@ -67,9 +74,11 @@ def test_every_researcher_route_refuses_a_missing_or_wrong_credential(app):
             assert r.headers["WWW-Authenticate"].startswith("Basic"), (method, url, name)
             assert "participant" not in r.text.lower(), (method, url, name)
             if method == "POST":
-                # without the token the CSRF check refuses it first; either way nothing gets through
+                # without the token the CSRF check refuses it first (400), except on the route exempt from it
+                # (the preview's events, sent by sendBeacon), which the credential check refuses (401)
                 r = client.open(url, method=method, headers=headers, json={})
-                assert r.status_code in (400, 401), (method, url, name, r.status_code)
+                expected = 401 if url in csrf_exempt else 400
+                assert r.status_code == expected, (method, url, name, r.status_code)
     ok = client.get("/researcher/", headers=basic(*RESEARCHER))
     assert ok.status_code == 200
     export = client.get("/researcher/export.csv", headers=basic(*RESEARCHER))
@@ -194,37 +203,44 @@ def test_media_tokens_and_csrf_tokens_are_bound_to_their_session(app):
     assert ok.status_code == 200 and ok.json["status"] == "saved"
 
 
-def test_url_parameters_are_escaped_in_every_page(app):
+def test_url_parameters_are_escaped_where_the_pages_echo_them(app):
+    """The entry page carries the recruitment parameters on into the consent form (hidden fields), and the
+    consent page re-renders them with its error: the only pages that echo what the URL or form brought."""
     params = {"PROLIFIC_PID": XSS, "STUDY_ID": XSS, "SESSION_ID": XSS}
+    escaped = f'value="{escape(XSS)}"'
     client = app.test_client()
     entry = client.get("/", query_string=params)
     assert entry.status_code == 200
     assert "<script>alert" not in entry.text and "onerror=alert(1)>" not in entry.text
-    assert html.escape(XSS, quote=True) in entry.text or "&lt;script&gt;" in entry.text
+    assert entry.text.count(escaped) == len(params)
+    form = {"csrf_token": csrf_from(entry.text), "consent": "yes", "screen_width": 800, "screen_height": 500}
+    refused = client.post("/consent", data=form | params)
+    assert refused.status_code == 400 and "800 x 500" in refused.text
+    assert "<script>alert" not in refused.text and refused.text.count(escaped) == len(params)
+    # accepted and stored verbatim: escaping is the pages' job, not a change of the participant's ids
     w = Walker(app, **params)
     w.start()
-    # the same id from another SESSION_ID gets the "already took part" page: escaped too
-    again = app.test_client().get("/", query_string=params | {"SESSION_ID": XSS + "2"})
-    assert again.status_code == 409 and "<script>alert" not in again.text
-    # the recruitment id is stored verbatim, never rendered raw on the researcher side
-    dashboard = client.get("/researcher/", headers=basic(*RESEARCHER), query_string={"lang": XSS})
-    assert dashboard.status_code == 200 and "<script>alert" not in dashboard.text
-    for path in ("/p/", "/nowhere", "/p/trial/0"):
-        page = client.get(path, query_string={"x": XSS})
-        assert "<script>alert" not in page.text, path
+    p = w.participant()
+    assert (p.recruitment_id, p.recruitment_study_id, p.recruitment_session_id) == (XSS, XSS, XSS)
 
 
-def test_control_characters_in_ids_get_a_4xx(app):
-    """A NUL byte cannot be stored in PostgreSQL text: it is bad input (4xx), never a crashed query."""
+def test_control_characters_in_ids_get_a_400(app):
+    """A NUL byte cannot be stored in PostgreSQL text: it is bad input (400), never a crashed query."""
     client = app.test_client()
     for params in ({"PROLIFIC_PID": "abc\x00def"}, {"SESSION_ID": "\x00"}, {"STUDY_ID": "a\x00"}):
-        r = client.get("/", query_string=params)
-        assert 400 <= r.status_code < 500, (params, r.status_code)
+        r = client.get("/", query_string=params, headers={"Accept": "application/json"})
+        name = next(iter(params))
+        assert r.status_code == 400, (params, r.status_code)
+        assert r.json["detail"] == f"{name}: contains control characters"
+    assert row_counts(app)["participants"] == 0
     w = Walker(app)
     w.start()
-    for path in ("/m/%00", "/m/abc%00def", "/p/check/AC1%00"):
-        r = w.client.get(path)
-        assert r.status_code in (302, 400, 404), (path, r.status_code)
+    # no token the app hands out has a NUL: refused before any query
+    for path in ("/m/%00", "/m/abc%00def"):
+        assert w.client.get(path).status_code == 404, path
+    # a check page that is not the participant's step sends it to its step, as any out-of-place page does
+    r = w.client.get("/p/check/AC1%00")
+    assert r.status_code == 302 and r.headers["Location"] == "/p/instructions"
 
 
 def test_oversized_bodies_are_refused_and_nothing_is_stored(app):
@@ -259,7 +275,7 @@ MALFORMED = {
 }
 
 
-def test_malformed_bodies_get_a_4xx_and_store_nothing(app):
+def test_malformed_bodies_get_a_400_and_store_nothing(app):
     w = Walker(app)
     w.start()
     w.pass_sound_check()
@@ -272,7 +288,7 @@ def test_malformed_bodies_get_a_4xx_and_store_nothing(app):
                 data=body,
                 headers={"X-CSRFToken": config["csrf_token"], "Content-Type": "application/json"},
             )
-            assert 400 <= r.status_code < 500, (name, url, r.status_code, r.text[:200])
+            assert r.status_code == 400 and r.json["detail"], (name, url, r.status_code, r.text[:200])
             assert "Traceback" not in r.text, (name, url)
     assert row_counts(app) == before
 
@@ -300,7 +316,7 @@ def test_no_url_escapes_the_stimulus_or_vendor_folders(app):
     w.start()  # with a session, so that /m/ reaches the token lookup
     for path in TRAVERSALS:
         r = w.client.get(path, follow_redirects=True)  # a doubled slash is first redirected to a single one
-        assert r.status_code in (400, 404), (path, r.status_code)
+        assert r.status_code == 404, (path, r.status_code)
         assert "root:" not in r.text and "[project]" not in r.text and "create_app" not in r.text, path
 
 
@@ -332,9 +348,9 @@ def test_submissions_touch_only_the_sessions_own_trials(app):
     body = {"answers": answers(6), "response_time_ms": 900}
     config_b = b.open_trial(0)
     before = row_counts(app)
-    for index in (-1, 15, 10**6):
+    for index in (-1, 15, 10**6):  # -1 matches no route; 15 and beyond are no trial of B's
         r = b.client.post(f"/p/trial/{index}", json=body, headers={"X-CSRFToken": config_b["csrf_token"]})
-        assert r.status_code in (404, 409), (index, r.status_code)
+        assert r.status_code == 404, (index, r.status_code)
     assert row_counts(app) == before
     assert b.submit(0, body).status_code == 200
     with app.app_context():
@@ -359,16 +375,13 @@ def test_production_config_sets_secure_cookies_and_headers(monkeypatch, tmp_path
     app = importlib.import_module("study.wsgi").app
     assert not app.debug and not app.testing
     with app.app_context():
-        from study.db import init_db
-        from study.manifest import load_stimuli
-
         init_db()
         load_stimuli(stimuli_dir / "manifest.json")
     client = app.test_client()
     page = client.get("/", base_url="https://study.example.org")
     assert page.status_code == 200
     assert page.headers["X-Content-Type-Options"] == "nosniff" and page.headers["X-Frame-Options"] == "DENY"
-    token = re.search(r'name="csrf_token"[^>]*value="([^"]+)"', page.text).group(1)
+    token = csrf_from(page.text)
     r = client.post(
         "/consent",
         base_url="https://study.example.org",

@@ -1,0 +1,194 @@
+"""What a load run measured and whether it lost anything: latency per route from the client's samples and
+gunicorn's access log, the server's logged errors, and the check from the database that every confirmed
+answer is stored exactly once and the lists stayed balanced.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import Counter, defaultdict
+from datetime import timedelta
+from pathlib import Path
+
+import numpy as np
+from sqlalchemy import func, select, text
+from sqlalchemy.engine import Engine
+from sqlalchemy.orm import Session
+
+from bench.load_participant import Outcome, route_of
+from study.allocation import list_fill
+from study.definition import StudyDefinition
+from study.design import POSITIONS
+from study.models import Participant, Rating, Stimulus, Study, Trial, TrialSlot, utcnow
+from study.schema import EXPORT_VIEW
+
+ACCESS_RE = re.compile(r'"(?P<method>[A-Z]+) (?P<path>\S+) HTTP/[\d.]+" (?P<status>\d{3}) \S+ (?P<ms>\d+)ms')
+
+
+def latency_table(samples: list[tuple[str, int, float]]) -> dict[str, dict[str, float]]:
+    """Per route: answered requests (status < 500), failed attempts by status (0: no answer), percentiles of
+    the answered ones."""
+    by_route: dict[str, list[float]] = defaultdict(list)
+    failed: Counter[str] = Counter()
+    failed_statuses: dict[str, Counter[int]] = defaultdict(Counter)
+    for route, status, ms in samples:
+        if 0 < status < 500:
+            by_route[route].append(ms)
+        else:
+            failed[route] += 1
+            failed_statuses[route][status] += 1
+    table = {}
+    for route in sorted(set(by_route) | set(failed)):
+        ms = np.asarray(by_route.get(route, [np.nan]))
+        p50, p95, p99 = np.percentile(ms, [50, 95, 99])
+        table[route] = {
+            "n": len(by_route.get(route, [])),
+            "failed_attempts": failed[route],
+            "failed_statuses": {str(k): v for k, v in sorted(failed_statuses[route].items())},
+            "p50_ms": round(float(p50), 1),
+            "p95_ms": round(float(p95), 1),
+            "p99_ms": round(float(p99), 1),
+            "max_ms": round(float(np.max(ms)), 1),
+        }
+    return table
+
+
+def server_errors(log_path: Path, limit: int = 20) -> list[str]:
+    """The first error lines of the server's log (tracebacks and logged errors), for the report."""
+    lines = log_path.read_text(errors="replace").splitlines() if log_path.exists() else []
+    return [line for line in lines if "ERROR" in line or "Error" in line][:limit]
+
+
+def server_samples(access_log: Path) -> list[tuple[str, int, float]]:
+    """(route, status, ms) from gunicorn's access log: the time spent in the server, without the client's."""
+    out = []
+    for line in access_log.read_text(errors="replace").splitlines() if access_log.exists() else []:
+        m = ACCESS_RE.search(line)
+        if m:
+            out.append((route_of(m["method"], m["path"]), int(m["status"]), float(m["ms"])))
+    return out
+
+
+def verify(engine: Engine, outcomes: list[Outcome], definition: StudyDefinition) -> dict:
+    """From the database: each confirmed answer stored exactly once, answered trials a prefix, balanced lists,
+    no participation stuck (all answered but not completed), every reservation released once it expires."""
+    n_questions = len(definition.question_ids)
+    with Session(engine) as conn:
+        study_pk = conn.scalar(select(Study.id).where(Study.is_active))
+        rows = conn.execute(
+            select(
+                Participant.recruitment_id, Trial.trial_index, Rating.position, Rating.question, Rating.rating
+            )
+            .join(Trial, Rating.trial_pk == Trial.id)
+            .join(Participant, Trial.participant_pk == Participant.id)
+            .where(Participant.study_pk == study_pk)
+        ).all()
+        duplicated = conn.execute(
+            select(Rating.trial_pk, Rating.position, Rating.question)
+            .group_by(Rating.trial_pk, Rating.position, Rating.question)
+            .having(func.count() > 1)
+        ).all()
+        participants = conn.scalars(select(Participant).where(Participant.study_pk == study_pk)).all()
+        per_trial = conn.execute(
+            select(Trial.participant_pk, Trial.trial_index, Trial.submitted_at, func.count(Rating.id))
+            .outerjoin(Rating, Rating.trial_pk == Trial.id)
+            .group_by(Trial.id, Trial.participant_pk, Trial.trial_index, Trial.submitted_at)
+        ).all()
+        export_rows = conn.execute(text(f"SELECT count(*) FROM {EXPORT_VIEW}")).scalar_one()
+        balance_rows = conn.execute(
+            select(Participant.id, Trial.id, TrialSlot.position, Stimulus.condition)
+            .join(Trial, Trial.participant_pk == Participant.id)
+            .join(TrialSlot, TrialSlot.trial_pk == Trial.id)
+            .join(Stimulus, TrialSlot.stimulus_pk == Stimulus.id)
+            .where(Participant.study_pk == study_pk, Participant.status == "completed")
+        ).all()
+        now = utcnow()
+        live = list_fill(conn, study_pk, definition.n_lists, now)
+        after_expiry = list_fill(
+            conn,
+            study_pk,
+            definition.n_lists,
+            now + timedelta(minutes=definition.reservation_minutes, seconds=1),
+        )
+    stored = {(r[0], r[1], r[2], r[3]): r[4] for r in rows}
+    confirmed = {
+        (o.pid, t, p, q): v
+        for o in outcomes
+        for t, answers in o.confirmed.items()
+        for p, group in answers.items()
+        for q, v in group.items()
+    }
+    lost = [k for k, v in confirmed.items() if stored.get(k) != v]
+    unconfirmed = [k for k in stored if k not in confirmed]
+
+    by_pk = {p.id: p for p in participants}
+    trials: dict[int, list[tuple[int, bool, int]]] = defaultdict(list)
+    for participant_pk, trial_index, submitted_at, n in per_trial:
+        trials[participant_pk].append((trial_index, submitted_at is not None, n))
+    not_prefix, partial_trials, stuck, bad_completed = [], [], [], []
+    for pk, rows_ in trials.items():
+        rows_.sort()
+        answered = [s for _, s, _ in rows_]
+        n_answered = sum(answered)
+        if answered != [True] * n_answered + [False] * (len(answered) - n_answered):
+            not_prefix.append(by_pk[pk].recruitment_id)
+        partial_trials += [
+            (by_pk[pk].recruitment_id, i)
+            for i, s, n in rows_
+            if n != (n_questions * len(POSITIONS) if s else 0)
+        ]
+        if by_pk[pk].status == "active" and n_answered == definition.n_trials:
+            stuck.append(by_pk[pk].recruitment_id)
+        if by_pk[pk].status == "completed" and (
+            n_answered != definition.n_trials or by_pk[pk].completed_at is None
+        ):
+            bad_completed.append(by_pk[pk].recruitment_id)
+
+    slot_counts: dict[int, Counter] = defaultdict(Counter)
+    for participant_pk, _, position, condition in balance_rows:
+        slot_counts[participant_pk][(position, condition)] += 1
+    per_cell = definition.n_trials // len(definition.conditions)
+    unbalanced_orders = [
+        by_pk[pk].recruitment_id
+        for pk, c in slot_counts.items()
+        if sorted(c.values()) != [per_cell] * (len(POSITIONS) * len(definition.conditions))
+    ]
+
+    completed_per_list = [0] * definition.n_lists
+    for p in by_pk.values():
+        if p.status == "completed":
+            completed_per_list[p.list_id] += 1
+    simulated = {o.pid for o in outcomes}
+    in_db = {p.recruitment_id for p in by_pk.values()}
+    checks = {
+        "every_confirmed_answer_stored_once": not lost and not duplicated,
+        "no_partial_trials": not partial_trials,
+        "answered_trials_are_a_prefix": not not_prefix,
+        "completed_means_all_trials": not bad_completed,
+        "no_participation_stuck": not stuck,
+        "one_participation_per_recruitment_id": in_db <= simulated and len(by_pk) == len(in_db),
+        "lists_balanced_within_one": max(live) - min(live) <= 1,
+        "reservations_released_on_expiry": after_expiry == completed_per_list,
+        "export_view_has_every_answer": export_rows == len(stored),
+        "each_condition_equally_often_per_position": not unbalanced_orders,
+    }
+    return {
+        "passed": all(checks.values()),
+        "checks": checks,
+        "confirmed_answers": len(confirmed),
+        "stored_answers": len(stored),
+        "lost": len(lost),
+        "duplicated": len(duplicated),
+        "stored_unconfirmed": len(unconfirmed),
+        "participants_in_db": len(by_pk),
+        "live_per_list": live,
+        "completed_per_list": completed_per_list,
+        "after_expiry_per_list": after_expiry,
+        "examples": {
+            "lost": [list(k) for k in lost[:5]],
+            "partial_trials": [list(k) for k in partial_trials[:5]],
+            "not_prefix": not_prefix[:5],
+            "stuck": stuck[:5],
+            "unbalanced_orders": unbalanced_orders[:5],
+        },
+    }

@@ -1,0 +1,87 @@
+// The playback event log of one trial page: play, pause, ended, replay, visibility changes and load errors with
+// performance.now() and the audio time, batched to the trial's events URL, retried on network errors and 5xx,
+// and sent with sendBeacon when the page goes away. The event types and the batch size are the server's, from
+// the page's config (`limits`); there is no copy of them here. No dependencies.
+
+const EVENT_FLUSH_MS = 2000; // a lone event waits at most this long for company
+const EVENT_BATCH = 8; // this many queued events are sent at once
+const RETRY_FIRST_MS = 1000;
+const RETRY_MAX_MS = 30000;
+
+/**
+ * The limits the server enforces on event batches, checked: {eventTypes: Set, maxPerBatch}.
+ * A page without them cannot log anything the server would take, so it is refused at once, naming the key.
+ */
+export function eventLimits(limits) {
+  const where = '#trial-config limits';
+  if (limits === null || typeof limits !== 'object') throw new Error(`${where}: missing (got ${limits})`);
+  const types = limits.event_types;
+  if (!Array.isArray(types) || types.length === 0 || !types.every((type) => typeof type === 'string')) {
+    throw new Error(`${where}.event_types: must be a non-empty list of names, got ${JSON.stringify(types)}`);
+  }
+  const maxPerBatch = limits.max_events_per_batch;
+  if (!Number.isInteger(maxPerBatch) || maxPerBatch < 1) {
+    throw new Error(`${where}.max_events_per_batch: must be a whole number >= 1, got ${JSON.stringify(maxPerBatch)}`);
+  }
+  return { eventTypes: new Set(types), maxPerBatch };
+}
+
+/** Batched, fire-and-forget with retry; `beacon()` hands whatever is queued to sendBeacon. */
+export class EventLog {
+  constructor(url, csrfToken, limits) {
+    const { eventTypes, maxPerBatch } = eventLimits(limits);
+    this.url = url;
+    this.csrfToken = csrfToken;
+    this.eventTypes = eventTypes;
+    this.maxPerBatch = maxPerBatch;
+    this.queue = [];
+    this.inFlight = false;
+    this.retryMs = RETRY_FIRST_MS;
+    this.timer = null;
+  }
+
+  log(type, audioTimeS) {
+    // The server refuses a whole batch over one unknown type (a 4xx, not retried), so refuse it here instead.
+    if (!this.eventTypes.has(type)) {
+      throw new Error(`event type "${type}" is not one the server takes: ${[...this.eventTypes].join(', ')}`);
+    }
+    this.queue.push({ type, t_client_ms: Math.round(performance.now() * 10) / 10, audio_time_s: audioTimeS });
+    if (this.queue.length >= Math.min(EVENT_BATCH, this.maxPerBatch)) this.flush();
+    else if (this.timer === null) this.timer = setTimeout(() => this.flush(), EVENT_FLUSH_MS);
+  }
+
+  async flush() {
+    clearTimeout(this.timer);
+    this.timer = null;
+    if (this.inFlight || this.queue.length === 0) return;
+    const batch = this.queue.splice(0, this.maxPerBatch);
+    this.inFlight = true;
+    try {
+      const response = await fetch(this.url, {
+        method: 'POST',
+        credentials: 'same-origin',
+        keepalive: true,
+        headers: { 'Content-Type': 'application/json', 'X-CSRFToken': this.csrfToken },
+        body: JSON.stringify({ events: batch }),
+      });
+      // A 4xx will not get better by resending; only network errors and 5xx are retried.
+      if (response.status >= 500) throw new Error(`events: HTTP ${response.status}`);
+      this.retryMs = RETRY_FIRST_MS;
+      if (this.queue.length > 0) this.timer = setTimeout(() => this.flush(), 0);
+    } catch {
+      this.queue.unshift(...batch);
+      this.timer = setTimeout(() => this.flush(), this.retryMs);
+      this.retryMs = Math.min(this.retryMs * 2, RETRY_MAX_MS);
+    } finally {
+      this.inFlight = false;
+    }
+  }
+
+  beacon() {
+    while (this.queue.length > 0) {
+      const events = this.queue.splice(0, this.maxPerBatch);
+      const body = JSON.stringify({ events, csrf_token: this.csrfToken });
+      navigator.sendBeacon(this.url, new Blob([body], { type: 'application/json' }));
+    }
+  }
+}

@@ -1,0 +1,118 @@
+"""The study's command line, `flask --app study COMMAND`: init-db, load-stimuli, export and
+set-researcher-password.
+
+One convention for all four: inputs are arguments, a file a command writes is `-o/--out FILE`. A problem with
+the input (a file, a field, the database) ends the command with exit status 1 and `Error: ...` on stderr, one
+line per problem naming the file or field, never a traceback; a usage error (an unknown option, a missing
+argument) exits with status 2 (click's own).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import click
+from flask.cli import with_appcontext
+from sqlalchemy.exc import SQLAlchemyError
+
+from study.auth import DEFAULT_USERNAME, AuthError, set_researcher_password
+from study.db import DatabaseError, init_db, study_db
+from study.definition import DefinitionError
+from study.export import ExportError, export_csv
+from study.manifest import ManifestError, load_stimuli
+
+EXIT_INPUT_ERROR = click.ClickException.exit_code  # 1
+EXIT_USAGE_ERROR = click.UsageError.exit_code  # 2
+INPUT_ERRORS = (ManifestError, DefinitionError, ExportError, AuthError, DatabaseError)
+
+
+def _database_message(exc: SQLAlchemyError) -> str:
+    url = study_db().engine.url.render_as_string(hide_password=True)
+    cause = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
+    return f"{url}: the database cannot be used ({type(exc).__name__}: {cause})"
+
+
+def reported(command: Callable) -> Callable:
+    """Turn the input errors of a command into click's one-line `Error: ...` and exit status 1."""
+
+    @functools.wraps(command)
+    def wrapped(*args, **kwargs):
+        try:
+            return command(*args, **kwargs)
+        except INPUT_ERRORS as exc:
+            raise click.ClickException(str(exc)) from None
+        except SQLAlchemyError as exc:
+            raise click.ClickException(_database_message(exc)) from None
+
+    return wrapped
+
+
+@click.command("init-db")
+@click.option("--drop", is_flag=True, help="drop all tables first (destroys every answer stored)")
+@with_appcontext
+@reported
+def init_db_command(drop: bool) -> None:
+    """Create the study tables and the ratings_export view (idempotent)."""
+    if drop:
+        click.confirm("This deletes every stored answer. Continue?", abort=True)
+    click.echo(f"initialised the study database at {init_db(drop=drop)}")
+
+
+@click.command("load-stimuli")
+@click.argument("manifest", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--definition",
+    "definition_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="study definition JSON (default STUDY_DEFINITION or study/definitions/paper.json)",
+)
+@click.option("--replace", is_flag=True, help="make this study the active one although another is loaded")
+@with_appcontext
+@reported
+def load_stimuli_command(manifest: Path, definition_path: Path | None, replace: bool) -> None:
+    """Validate MANIFEST (the contract, the definition, every sha256) and load its study."""
+    click.echo(load_stimuli(manifest, definition_path=definition_path, replace=replace))
+
+
+@click.command("export")
+@click.argument(
+    "legacy_out", metavar="[OUT]", required=False, type=click.Path(dir_okay=False, path_type=Path)
+)
+@click.option(
+    "-o",
+    "--out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="the CSV to write; OUT.dictionary.md is written beside it",
+)
+@with_appcontext
+@reported
+def export_command(legacy_out: Path | None, out: Path | None) -> None:
+    """Write the ratings of the active study to a CSV (-o FILE) and its data dictionary beside it."""
+    if legacy_out is not None and out is not None and legacy_out != out:
+        raise click.UsageError(f"two output files given ({legacy_out} and -o {out}): give one, as -o FILE")
+    target = out or legacy_out
+    if target is None:
+        raise click.UsageError("no output file: give it as -o FILE (e.g. -o ratings.csv)")
+    n, dict_path = export_csv(target)
+    click.echo(f"wrote {n} rows to {target} and the data dictionary to {dict_path}")
+
+
+@click.command("set-researcher-password")
+@click.option("--username", default=DEFAULT_USERNAME, show_default=True)
+@with_appcontext
+@reported
+def set_researcher_password_command(username: str) -> None:
+    """Store the researcher's password (from STUDY_RESEARCHER_PASSWORD, else asked for twice)."""
+    password = os.environ.get("STUDY_RESEARCHER_PASSWORD") or click.prompt(
+        "password", hide_input=True, confirmation_prompt=True
+    )
+    set_researcher_password(username, password)
+    click.echo(f"stored a salted hash of the password of {username!r}")
+
+
+COMMANDS = (init_db_command, load_stimuli_command, export_command, set_researcher_password_command)
