@@ -1,25 +1,17 @@
 """The study's figure, after the paper's figure 3: mean rating per condition per question with brackets.
 
-Drawn from analysis.results.StudyResults; written by analysis/report.py as figure.png and figure.svg.
+Drawn from analysis.results.StudyResults; analysis/report.py writes it as figure.png and figure.svg.
 """
 
 from __future__ import annotations
 
 import textwrap
-from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from analysis.plotting import HATCHES, PALETTE, plt
+from analysis.results import StudyResults
 
-from analysis.ratings import RATING_MAX, RATING_MIN  # noqa: E402
-from analysis.results import StudyResults  # noqa: E402
-
-# Okabe-Ito: distinguishable with the common colour-vision deficiencies and in greyscale print
-PALETTE = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#F0E442")
-HATCHES = ("", "//", "..", "xx", "\\\\", "++", "oo")
 ERROR_BARS = "95 % within-subject CI (Cousineau-Morey) of the participant means"
 BRACKETS = "Bonferroni-corrected paired t-tests on participant means"
 
@@ -40,11 +32,12 @@ def draw_figure(results: StudyResults, *, width_in: float | None = None) -> plt.
     conditions = list(results.ratings.conditions)
     questions = list(results.questions)
     k = len(conditions)
+    rating_min, rating_max = results.ratings.scale.min, results.ratings.scale.max
     bar_w = 0.8 / k
     width_in = width_in or max(5.5, 1.1 + len(questions) * (0.45 * k + 0.5))
     fig, ax = plt.subplots(figsize=(width_in, 4.6), layout="constrained")
-    step = (RATING_MAX - RATING_MIN) * 0.055  # vertical space per bracket
-    top = float(RATING_MAX)
+    step = (rating_max - rating_min) * 0.055  # vertical space per bracket
+    top = float(rating_max)
     for qi, q in enumerate(questions):
         qr = results.questions[q]
         desc = qr.descriptives.set_index("condition").loc[conditions]
@@ -54,8 +47,8 @@ def draw_figure(results: StudyResults, *, width_in: float | None = None) -> plt.
         for ci, cond in enumerate(conditions):
             ax.bar(
                 x[ci],
-                mean[ci] - RATING_MIN,
-                bottom=RATING_MIN,
+                mean[ci] - rating_min,
+                bottom=rating_min,
                 width=bar_w * 0.92,
                 color=PALETTE[ci % len(PALETTE)],
                 hatch=HATCHES[ci % len(HATCHES)],
@@ -88,10 +81,10 @@ def draw_figure(results: StudyResults, *, width_in: float | None = None) -> plt.
         top = max(top, level + step * 0.3)
     ax.set_xticks(range(len(questions)), questions)
     ax.set_xlim(-0.6, len(questions) - 0.4)
-    ax.set_ylim(RATING_MIN, top)
-    ax.set_yticks(range(RATING_MIN, RATING_MAX + 1))
+    ax.set_ylim(rating_min, top)
+    ax.set_yticks(range(rating_min, rating_max + 1))
     ax.set_ylabel(
-        f"mean rating ({RATING_MIN} = strongly disagree, {RATING_MAX} = strongly agree)", fontsize=9
+        f"mean rating ({rating_min} = strongly disagree, {rating_max} = strongly agree)", fontsize=9
     )
     ax.spines[["top", "right"]].set_visible(False)
     ax.legend(frameon=False, ncols=k, loc="upper center", bbox_to_anchor=(0.5, -0.08), fontsize=9)
@@ -105,13 +98,3 @@ def draw_figure(results: StudyResults, *, width_in: float | None = None) -> plt.
     fig.suptitle("\n".join(lines), fontsize=7.5, y=0.01, va="bottom")
     fig.get_layout_engine().set(rect=(0, 0.02 + 0.035 * len(lines), 1, 0.98 - 0.035 * len(lines)))
     return fig
-
-
-def save_figure(results: StudyResults, out_dir: Path) -> tuple[Path, Path]:
-    """Write figure.png (200 dpi) and figure.svg into out_dir; returns their paths."""
-    fig = draw_figure(results)
-    png, svg = out_dir / "figure.png", out_dir / "figure.svg"
-    fig.savefig(png, dpi=200)
-    fig.savefig(svg)
-    plt.close(fig)
-    return png, svg

@@ -21,7 +21,7 @@ MODEL = (
 
 
 @dataclass(frozen=True)
-class OrdinalResult:
+class ModelResult:
     """status is "fitted" or "skipped"; a skipped model has no table and says why in test["reason"].
 
     table columns: condition (vs the first condition), log_odds (positive = higher ratings), se, z, p,
@@ -34,17 +34,18 @@ class OrdinalResult:
     test: dict = field(default_factory=dict)
 
 
-def _skip(reason: str) -> OrdinalResult:
-    return OrdinalResult(model=MODEL, status="skipped", table=None, test={"reason": reason})
+def _skip(reason: str) -> ModelResult:
+    return ModelResult(model=MODEL, status="skipped", table=None, test={"reason": reason})
 
 
-def ordinal_model(long: pd.DataFrame, *, maxiter: int = 2000) -> OrdinalResult:
+def ordinal_model(long: pd.DataFrame, *, maxiter: int = 2000) -> ModelResult:
     """Fit the cumulative-link model to one question's rows (participant_id, condition, rating, utterance_id).
 
     The participant (and utterance, when the column is there) effects are fixed dummies, not random
     effects: with 15+ ratings per participant that is a fair stand-in for a mixed model. When the fit does
     not converge or its covariance cannot be estimated the model is skipped with the reason, not reported.
     """
+    # imported here: statsmodels' model classes take a second to import and only --ordinal needs them
     from statsmodels.miscmodels.ordinal_model import OrderedModel
     from statsmodels.tools.sm_exceptions import ConvergenceWarning, HessianInversionWarning
 
@@ -98,4 +99,4 @@ def ordinal_model(long: pd.DataFrame, *, maxiter: int = 2000) -> OrdinalResult:
         "n": len(long),
         "converged": True,
     }
-    return OrdinalResult(model=MODEL, status="fitted", table=table, test=test)
+    return ModelResult(model=MODEL, status="fitted", table=table, test=test)

@@ -1,42 +1,40 @@
 """Reading and validating the ratings export (docs/export.md): a CSV file or the study database's view.
 
-First step of the analysis: the validated, exclusion-applied long DataFrame goes on to analysis.results.
+First step of the analysis: the validated, exclusion-applied long DataFrame goes on to the protocol's
+statistics (analysis.results for side-by-side, analysis.sliders_report, analysis.pairwise_report).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from analysis.stats import DEFAULT_CONDITION_ORDER
-
-EXPORT_COLUMNS = (
-    "participant_id",
-    "list_id",
-    "trial_index",
-    "utterance_id",
-    "position",
-    "condition",
-    "question",
-    "rating",
-    "response_time_ms",
-    "submitted_at",
-    "excluded",
+from analysis.columns import Column, Locator, RatingsError, check_allowed, fail_rows, parse_bool, parse_int
+from analysis.protocols import (
+    OTHER_CONDITION,
+    PAIRWISE,
+    SIDE_BY_SIDE,
+    SLIDERS,
+    Design,
+    Scale,
+    dictionary_path,
+    positions_text,
+    positions_valid,
+    read_dictionary,
 )
-POSITIONS = ("left", "centre", "right")
-RATING_MIN, RATING_MAX = 1, 7
+from analysis.stats.core import DEFAULT_CONDITION_ORDER
+from contracts import EXPORT_COLUMNS
+
 EXPORT_VIEW = "ratings_export"
-# a CSV's first data row is line 2 of the file (line 1 is the header)
-_CSV_FIRST_LINE = 2
-_TRUE = {"true", "1", "t", "yes"}
-_FALSE = {"false", "0", "f", "no"}
+# other_condition is read only from pairwise exports: an export of another protocol may lack it
+REQUIRED_COLUMNS = tuple(c for c in EXPORT_COLUMNS if c != OTHER_CONDITION)
+_ID_COLUMNS = ("participant_id", "utterance_id", "position", "condition", "question")
 
-
-class RatingsError(ValueError):
-    """The ratings export is not what docs/export.md describes."""
+__all__ = ["EXPORT_COLUMNS", "EXPORT_VIEW", "Ratings", "RatingsError", "read_ratings", "read_ratings_db",
+           "validate_ratings"]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -44,7 +42,8 @@ class Ratings:
     """A validated export: `data` holds the included participants' rows only.
 
     data columns: participant_id, utterance_id, position, question (categoricals of their texts),
-    trial_index (int), condition (ordered categorical in analysis order), rating (int 1..7).
+    trial_index (int), condition (ordered categorical in analysis order), rating (int on design.scale),
+    and for pairwise exports other_condition (categorical with the same categories as condition).
     """
 
     data: pd.DataFrame
@@ -55,27 +54,34 @@ class Ratings:
     participants: tuple[str, ...]
     excluded_participants: tuple[str, ...]
     n_rows_excluded: int
+    design: Design = field(default_factory=Design)
 
     @property
     def n_participants(self) -> int:
         return len(self.participants)
 
+    @property
+    def protocol(self) -> str:
+        return self.design.protocol
 
-class _Locator:
-    """Names a row the way the user can find it: a CSV line number or a 1-based row of the query."""
+    @property
+    def scale(self) -> Scale:
+        return self.design.scale
 
-    def __init__(self, source: str, *, csv: bool) -> None:
-        self.source = source
-        self.csv = csv
-
-    def __call__(self, index: int) -> str:
-        if self.csv:
-            return f"{self.source}:{index + _CSV_FIRST_LINE}"
-        return f"{self.source}: row {index + 1}"
+    @property
+    def references(self) -> tuple[str, ...]:
+        """The hidden reference conditions present in the data (analysed, not ranked)."""
+        return tuple(c for c in self.conditions if c in self.design.reference_conditions)
 
 
-def read_ratings(path: str | Path, *, conditions: tuple[str, ...] | None = None) -> Ratings:
-    """Read and validate a ratings CSV written by `flask --app study export` (see validate_ratings)."""
+def read_ratings(
+    path: str | Path, *, conditions: tuple[str, ...] | None = None, design: Design | None = None
+) -> Ratings:
+    """Read and validate a ratings CSV written by `flask --app study export` (see validate_ratings).
+
+    design: the study's protocol, scale and conditions; by default read from X.dictionary.json beside
+    X.csv when there is one, else the paper's side-by-side design.
+    """
     path = Path(path)
     try:
         # everything as text: validate_ratings parses each column itself so that it can name the bad line
@@ -84,13 +90,21 @@ def read_ratings(path: str | Path, *, conditions: tuple[str, ...] | None = None)
         raise RatingsError(f"{path}: no such file") from None
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise RatingsError(f"{path}: not a readable UTF-8 CSV ({exc})") from None
-    return validate_ratings(raw, source=str(path), conditions=conditions, csv_lines=True)
+    if design is None:
+        beside = dictionary_path(path)
+        design = read_dictionary(beside) if beside.is_file() else Design()
+    return validate_ratings(raw, source=str(path), conditions=conditions, csv_lines=True, design=design)
 
 
 def read_ratings_db(
-    url: str, *, view: str = EXPORT_VIEW, conditions: tuple[str, ...] | None = None
+    url: str,
+    *,
+    view: str = EXPORT_VIEW,
+    conditions: tuple[str, ...] | None = None,
+    design: Design | None = None,
 ) -> Ratings:
     """Read and validate the study database's `ratings_export` view (the same rows as the CSV export)."""
+    # imported here: only this route needs SQLAlchemy, and CSV readers need not pay for it
     from sqlalchemy import create_engine, text
     from sqlalchemy.exc import SQLAlchemyError
 
@@ -118,65 +132,9 @@ def read_ratings_db(
     finally:
         engine.dispose()
     source = f"{engine.url.render_as_string(hide_password=True)} view {view}"
-    return validate_ratings(raw, source=source, conditions=conditions, csv_lines=False)
-
-
-class _Column:
-    """One export column as codes into its distinct stripped texts: parsing touches each text once."""
-
-    def __init__(self, values: pd.Series) -> None:
-        codes, uniques = pd.factorize(values, use_na_sentinel=True)
-        # a missing value (code -1) reads as the empty text, the last entry
-        texts = np.array([str(u).strip() for u in uniques] + [""], dtype=object)
-        text_codes, distinct = pd.factorize(texts)
-        self.codes = text_codes[codes]  # (rows,) index into self.texts
-        self.texts = np.asarray(distinct, dtype=object)
-
-    def text_at(self, row: int) -> str:
-        return str(self.texts[self.codes[row]])
-
-    def categorical(self, *, ordered_as: list[str] | None = None) -> pd.Categorical:
-        cats = pd.Categorical.from_codes(self.codes, categories=pd.Index(self.texts, dtype=object))
-        if ordered_as is not None:
-            return cats.set_categories(ordered_as, ordered=True)
-        return cats.remove_unused_categories()
-
-
-def _fail_rows(bad: np.ndarray, locate: _Locator, what: str, column: _Column) -> None:
-    where = np.flatnonzero(bad)
-    if len(where) == 0:
-        return
-    first = int(where[0])
-    more = f"; {len(where)} of {len(bad)} rows are like this" if len(where) > 1 else ""
-    raise RatingsError(f"{locate(first)}: {what} {column.text_at(first)!r}{more}")
-
-
-def _parse_int(column: _Column, name: str, locate: _Locator) -> np.ndarray:
-    number = pd.to_numeric(pd.Series(column.texts, dtype=object), errors="coerce").to_numpy(dtype=float)
-    bad_text = np.isnan(number) | (np.nan_to_num(number) % 1 != 0)
-    _fail_rows(bad_text[column.codes], locate, f"{name} is not an integer:", column)
-    return np.nan_to_num(number).astype("int64")[column.codes]
-
-
-def _parse_bool(column: _Column, locate: _Locator) -> np.ndarray:
-    lower = np.array([t.lower() for t in column.texts], dtype=object)
-    is_true = np.isin(lower, list(_TRUE))
-    known = is_true | np.isin(lower, list(_FALSE))
-    _fail_rows(~known[column.codes], locate, "excluded is not true or false:", column)
-    return is_true[column.codes]
-
-
-def _check_allowed(column: _Column, allowed: tuple[str, ...], name: str, locate: _Locator, hint: str) -> None:
-    ok = np.isin(column.texts, list(allowed))
-    bad = ~ok[column.codes]
-    where = np.flatnonzero(bad)
-    if len(where):
-        unknown = sorted(str(t) for t, good in zip(column.texts, ok, strict=True) if not good)
-        raise RatingsError(
-            f"{locate(int(where[0]))}: {name} {column.text_at(int(where[0]))!r} is not one of "
-            f"{', '.join(allowed)} ({len(where)} rows; unknown values "
-            f"{', '.join(map(repr, unknown[:5]))}){hint}"
-        )
+    return validate_ratings(
+        raw, source=source, conditions=conditions, csv_lines=False, design=design or Design()
+    )
 
 
 def _first_appearance(values: pd.Series) -> tuple[str, ...]:
@@ -185,62 +143,117 @@ def _first_appearance(values: pd.Series) -> tuple[str, ...]:
     return tuple(str(values.cat.categories[c]) for c in first.sort_values().index)
 
 
+def _allowed_conditions(
+    conditions: tuple[str, ...] | None, design: Design, observed: np.ndarray
+) -> tuple[tuple[str, ...], str]:
+    """The study's conditions in analysis order, and the hint an unknown condition's error gives."""
+    if conditions is not None:
+        return tuple(conditions), ""
+    if design.conditions is not None:
+        return design.conditions, f" (the conditions of {design.source})"
+    if design.protocol == SIDE_BY_SIDE:
+        return DEFAULT_CONDITION_ORDER, "; name the study's conditions (--conditions) to analyse others"
+    # sliders and pairwise studies without a dictionary: the conditions the data name, sorted
+    return tuple(sorted({str(t) for t in observed if t != ""})), ""
+
+
+def _check_unique(
+    keys: list[tuple[np.ndarray, int]], locate: Locator, what: str, cols: dict[str, Column], trial: np.ndarray
+) -> None:
+    """Fail on the first row repeating an earlier row's combination of the coded columns in `keys`."""
+    key = np.zeros(len(trial), dtype=np.int64)
+    for codes, size in keys:
+        key = key * size + codes
+    dup = pd.Series(key).duplicated(keep="first").to_numpy()
+    if dup.any():
+        first = int(np.flatnonzero(dup)[0])
+        raise RatingsError(
+            f"{locate(first)}: participant {cols['participant_id'].text_at(first)} answered "
+            f"{cols['question'].text_at(first)} for trial {trial[first]} {what(first)} twice "
+            f"({int(dup.sum())} duplicate rows)"
+        )
+
+
 def validate_ratings(
     raw: pd.DataFrame,
     *,
     source: str = "ratings",
     conditions: tuple[str, ...] | None = None,
     csv_lines: bool = False,
+    design: Design | None = None,
 ) -> Ratings:
-    """Check an export against docs/export.md, apply its exclusions, and order the conditions.
+    """Check an export against docs/export.md and its design, apply its exclusions, order the conditions.
 
-    conditions: the conditions the study has, in analysis order; by default original, predicted,
-    mismatched (any subset of at least 2 may occur). A condition outside them is an error; so are
-    missing columns, empty ids, ratings that are not integers in 1..7, positions other than left, centre,
-    right, excluded values other than true/false, a participant marked both excluded and not, the same
-    answer given twice, and an included participant without a rating for some question x condition.
-    Errors name the CSV line (csv_lines=True) or 1-based row and the value found. Extra columns are ignored.
+    design: protocol, scale, conditions, questions (default: the paper's side-by-side design, 1..7).
+    conditions: the conditions the study has, in analysis order (overrides the design's); by default the
+    design's, else original, predicted, mismatched for side-by-side and the data's own (sorted) for the
+    other protocols. A condition outside them is an error; so are missing columns, empty ids, ratings
+    that are not integers on the scale (0 in a forced choice), positions the protocol does not write,
+    excluded values other than true/false, a participant marked both excluded and not, the same answer
+    given twice, a pairwise row without a valid other_condition, and (side-by-side only: its
+    repeated-measures analysis needs it) an included participant without a rating for some question x
+    condition. Errors name the CSV line (csv_lines=True) or 1-based row and the value found. Extra
+    columns are ignored.
     """
-    locate = _Locator(source, csv=csv_lines)
-    missing = [c for c in EXPORT_COLUMNS if c not in raw.columns]
+    design = design or Design()
+    protocol, scale = design.protocol, design.scale
+    locate = Locator(source, csv=csv_lines)
+    required = REQUIRED_COLUMNS + ((OTHER_CONDITION,) if protocol == PAIRWISE else ())
+    missing = [c for c in required if c not in raw.columns]
     if missing:
         raise RatingsError(
-            f"{source}: missing columns {', '.join(missing)}; the export has {', '.join(EXPORT_COLUMNS)}"
+            f"{source}: missing columns {', '.join(missing)}; the export has {', '.join(required)}"
         )
     if len(raw) == 0:
         raise RatingsError(f"{source}: the export has a header but no rows")
     raw = raw.reset_index(drop=True)
-    cols = {
-        c: _Column(raw[c]) for c in ("participant_id", "utterance_id", "position", "condition", "question")
-    }
+    cols = {c: Column(raw[c]) for c in _ID_COLUMNS}
     for name, column in cols.items():
         empty = column.texts == ""
-        _fail_rows(empty[column.codes], locate, f"{name} is empty:", column)
-    trial_index = _parse_int(_Column(raw["trial_index"]), "trial_index", locate)
-    rating_column = _Column(raw["rating"])
-    rating = _parse_int(rating_column, "rating", locate)
-    outside = (rating < RATING_MIN) | (rating > RATING_MAX)
-    _fail_rows(outside, locate, f"rating outside {RATING_MIN}..{RATING_MAX}:", rating_column)
-    excluded = _parse_bool(_Column(raw["excluded"]), locate)
-    _check_allowed(cols["position"], POSITIONS, "position", locate, "")
-    allowed = tuple(conditions) if conditions is not None else DEFAULT_CONDITION_ORDER
+        fail_rows(empty[column.codes], locate, f"{name} is empty:", column)
+    trial_index = parse_int(Column(raw["trial_index"]), "trial_index", locate)
+    rating_column = Column(raw["rating"])
+    rating = parse_int(rating_column, "rating", locate)
+    outside = (rating < scale.min) | (rating > scale.max)
+    fail_rows(outside, locate, f"rating outside {scale.min}..{scale.max}:", rating_column)
+    if scale.forced_choice:
+        fail_rows(rating == 0, locate, "rating 0 (no preference) in a forced choice:", rating_column)
+    excluded = parse_bool(Column(raw["excluded"]), locate)
+    position = cols["position"]
+    ok = np.array(positions_valid(protocol, [str(t) for t in position.texts]), dtype=bool)
+    check_allowed(position, (), "position", locate, ok=ok, expected=positions_text(protocol))
+    allowed, hint = _allowed_conditions(conditions, design, cols["condition"].texts)
     if len(set(allowed)) != len(allowed):
         raise RatingsError(f"conditions {', '.join(allowed)} name a condition twice")
-    hint = "" if conditions is not None else "; name the study's conditions (--conditions) to analyse others"
-    _check_allowed(cols["condition"], allowed, "condition", locate, hint)
+    check_allowed(cols["condition"], allowed, "condition", locate, hint)
+    if design.questions:
+        ids = tuple(q.id for q in design.questions)
+        check_allowed(cols["question"], ids, "question", locate, f" (the questions of {design.source})")
 
     data = pd.DataFrame(
         {
             "participant_id": cols["participant_id"].categorical(),
             "trial_index": trial_index,
             "utterance_id": cols["utterance_id"].categorical(),
-            "position": cols["position"].categorical(),
+            "position": position.categorical(),
             "condition": cols["condition"].categorical(ordered_as=list(allowed)),
             "question": cols["question"].categorical(),
             "rating": rating,
             "excluded": excluded,
         }
     )
+    if protocol == PAIRWISE:
+        other = Column(raw[OTHER_CONDITION])
+        fail_rows(other.texts[other.codes] == "", locate, f"{OTHER_CONDITION} is empty:", other)
+        check_allowed(other, allowed, OTHER_CONDITION, locate, hint)
+        same = other.texts[other.codes] == cols["condition"].texts[cols["condition"].codes]
+        fail_rows(same, locate, f"{OTHER_CONDITION} is the row's own condition:", other)
+        data[OTHER_CONDITION] = other.categorical(ordered_as=list(allowed))
+    elif OTHER_CONDITION in raw.columns:
+        other = Column(raw[OTHER_CONDITION])
+        filled = other.texts[other.codes] != ""
+        fail_rows(filled, locate, f"{OTHER_CONDITION} is set outside a pairwise export:", other)
+
     pcode = cols["participant_id"].codes
     n_people = len(cols["participant_id"].texts)
     rows_per_person = np.bincount(pcode, minlength=n_people)
@@ -248,28 +261,32 @@ def validate_ratings(
     mixed = (excluded_rows > 0) & (excluded_rows < rows_per_person)
     if mixed.any():
         rows = np.flatnonzero(pcode == np.flatnonzero(mixed)[0])
-        first, other = int(rows[0]), int(rows[np.flatnonzero(excluded[rows] != excluded[rows[0]])[0]])
-        state = "excluded" if excluded[other] else "not excluded"
+        first, other_row = int(rows[0]), int(rows[np.flatnonzero(excluded[rows] != excluded[rows[0]])[0]])
+        state = "excluded" if excluded[other_row] else "not excluded"
         raise RatingsError(
-            f"{locate(other)}: participant {cols['participant_id'].text_at(other)} is marked {state} here "
-            f"but not at {locate(first)}; exclusion is per participant"
+            f"{locate(other_row)}: participant {cols['participant_id'].text_at(other_row)} is marked {state} "
+            f"here but not at {locate(first)}; exclusion is per participant"
         )
-    # one integer per (participant, trial, position, question): an answer given twice repeats it
+    # an answer given twice repeats (participant, trial, position, question); a pairwise trial has one
+    # answer per question whatever its position, and a slider page shows a condition once
     tcode, tvalues = pd.factorize(trial_index)
-    answer = pcode.astype(np.int64)
-    for codes, size in (
-        (tcode, len(tvalues)),
-        (cols["position"].codes, len(cols["position"].texts)),
-        (cols["question"].codes, len(cols["question"].texts)),
-    ):
-        answer = answer * size + codes
-    dup = pd.Series(answer).duplicated(keep="first").to_numpy()
-    if dup.any():
-        first = int(np.flatnonzero(dup)[0])
-        raise RatingsError(
-            f"{locate(first)}: participant {cols['participant_id'].text_at(first)} answered "
-            f"{cols['question'].text_at(first)} for trial {trial_index[first]} at "
-            f"{cols['position'].text_at(first)} twice ({int(dup.sum())} duplicate rows)"
+    base = [(pcode.astype(np.int64), n_people), (tcode, len(tvalues))]
+    question = (cols["question"].codes, len(cols["question"].texts))
+    by_position = (position.codes, len(position.texts))
+    if protocol == PAIRWISE:
+        _check_unique([*base, question], locate, lambda r: "", cols, trial_index)
+    else:
+        _check_unique(
+            [*base, by_position, question], locate, lambda r: f"at {position.text_at(r)}", cols, trial_index
+        )
+    if protocol == SLIDERS:
+        by_condition = (cols["condition"].codes, len(cols["condition"].texts))
+        _check_unique(
+            [*base, by_condition, question],
+            locate,
+            lambda r: f"for condition {cols['condition'].text_at(r)}",
+            cols,
+            trial_index,
         )
 
     excluded_ids = tuple(sorted(str(t) for t in cols["participant_id"].texts[excluded_rows > 0]))
@@ -280,6 +297,8 @@ def validate_ratings(
     for name in ("participant_id", "utterance_id", "position", "question"):
         kept[name] = kept[name].cat.remove_unused_categories()
     observed = set(kept["condition"].cat.remove_unused_categories().cat.categories)
+    if protocol == PAIRWISE:
+        observed |= set(kept[OTHER_CONDITION].cat.remove_unused_categories().cat.categories)
     present = [c for c in allowed if c in observed]
     if len(present) < 2:
         raise RatingsError(
@@ -287,6 +306,27 @@ def validate_ratings(
             "comparing conditions needs at least 2"
         )
     kept["condition"] = kept["condition"].cat.set_categories(present, ordered=True)
+    if protocol == PAIRWISE:
+        kept[OTHER_CONDITION] = kept[OTHER_CONDITION].cat.set_categories(present, ordered=True)
+    if protocol == SIDE_BY_SIDE:
+        _check_complete(kept, present, source)
+    # order of first appearance, as a reader of the file sees them
+    questions, participants = _first_appearance(kept["question"]), _first_appearance(kept["participant_id"])
+    return Ratings(
+        data=kept,
+        source=source,
+        conditions=tuple(present),
+        questions=questions,
+        n_rows=len(data),
+        participants=participants,
+        excluded_participants=excluded_ids,
+        n_rows_excluded=n_rows_excluded,
+        design=design,
+    )
+
+
+def _check_complete(kept: pd.DataFrame, present: list[str], source: str) -> None:
+    """Every included participant rated every condition of every question (the RM analysis needs it)."""
     people, questions = kept["participant_id"].cat.categories, kept["question"].cat.categories
     cell = (
         kept["participant_id"].cat.codes.to_numpy().astype(np.int64) * len(questions)
@@ -303,15 +343,3 @@ def validate_ratings(
             "included participant in every condition of every question (mark incomplete participants "
             "excluded in the study)"
         )
-    # order of first appearance, as a reader of the file sees them
-    questions, participants = _first_appearance(kept["question"]), _first_appearance(kept["participant_id"])
-    return Ratings(
-        data=kept,
-        source=source,
-        conditions=tuple(present),
-        questions=questions,
-        n_rows=len(data),
-        participants=participants,
-        excluded_participants=excluded_ids,
-        n_rows_excluded=n_rows_excluded,
-    )

@@ -1,49 +1,20 @@
-"""APA-style numbers and sentences, and the report as Markdown and HTML from one list of blocks.
+"""The side-by-side study's report: APA sentences and the list of blocks, the paper's analysis labelled.
 
-Turns analysis.results.StudyResults into report.md / report.html for analysis/report.py.
+Turns analysis.results.StudyResults into the blocks that analysis.document renders as report.md / .html.
 """
 
 from __future__ import annotations
 
-import html
-import math
-from dataclasses import dataclass
-
 import pandas as pd
 
+from analysis.document import Block, exclusion_text, fmt_df, fmt_unit, p_clause
 from analysis.figure import BRACKETS, ERROR_BARS
 from analysis.results import QuestionResults, StudyResults
 
-P_COLUMNS = ("p", "p_bonf", "p_gg", "mauchly_p")
-INT_COLUMNS = ("n", "k", "df1", "df2", "n_nonzero")
-
-
-def fmt_p(p: float) -> str:
-    """APA p value without the 'p': '< .001', '.012', '> .999'."""
-    if p is None or not math.isfinite(p):
-        return "n/a"
-    if p < 0.001:
-        return "< .001"
-    if p > 0.999:
-        return "> .999"
-    return f"{p:.3f}".lstrip("0")
-
-
-def p_clause(p: float, name: str = "p") -> str:
-    """'p < .001' or 'p = .012'."""
-    text = fmt_p(p)
-    return f"{name} {text}" if text[0] in "<>" else f"{name} = {text}"
-
-
-def fmt_df(df: float) -> str:
-    """Integral degrees of freedom as integers, corrected ones with two decimals."""
-    return str(int(round(df))) if abs(df - round(df)) < 1e-9 else f"{df:.2f}"
-
-
-def fmt_unit(value: float) -> str:
-    """A statistic bounded by 1 (eta squared, epsilon, W) without the leading zero."""
-    text = f"{value:.2f}"
-    return text.replace("0.", ".", 1) if abs(value) < 1 else text
+# what the paper printed (section 6.2): F(2, 19) for every question, 20 participants
+PAPER_DF = (2, 19)
+PAPER_F = {"Q1": 31.440, "Q2": 26.545, "Q3": 31.294}
+PAPER_PARTICIPANTS = 20
 
 
 def rm_sentence(row: pd.Series) -> str:
@@ -78,6 +49,12 @@ def t_sentence(row: pd.Series) -> str:
     )
 
 
+def between_t_sentence(row: pd.Series) -> str:
+    """'original vs predicted: t(57) = 3.21, p_bonf = .006' (pooled-SD t, Bonferroni)."""
+    t = f"t({fmt_df(row['df'])}) = {row['t']:.2f}"
+    return f"{row['a']} vs {row['b']}: {t}, {p_clause(row['p_bonf'], 'p_bonf')}"
+
+
 def friedman_sentence(row: pd.Series) -> str:
     return (
         f"\u03c7\u00b2({fmt_df(row['df'])}) = {row['chi2']:.2f}, {p_clause(row['p'])}, "
@@ -85,32 +62,31 @@ def friedman_sentence(row: pd.Series) -> str:
     )
 
 
-def _cell(column: str, value: object) -> str:
-    if isinstance(value, str):
-        return value
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "n/a"
-    if column in P_COLUMNS:
-        return fmt_p(float(value))
-    if column in INT_COLUMNS or column == "df":
-        return fmt_df(float(value))
-    if isinstance(value, int | bool):
-        return str(value)
-    return f"{float(value):.3f}"
+def _paper_printed(q: str) -> str:
+    if q in PAPER_F:
+        return f"F({PAPER_DF[0]}, {PAPER_DF[1]}) = {PAPER_F[q]:.3f}, p < .001 for {q}"
+    return f"F({PAPER_DF[0]}, {PAPER_DF[1]}) for its questions Q1-Q3"
 
 
-@dataclass(frozen=True)
-class Block:
-    """One piece of the report: kind is h1, h2, h3, p, ul, table or img."""
-
-    kind: str
-    text: str = ""
-    items: tuple[str, ...] = ()
-    table: pd.DataFrame | None = None
+def paper_df_note(n: int, k: int) -> str:
+    """Why the paper's F(2, 19) is no standard test's df, and which df this study's analyses have."""
+    m = PAPER_PARTICIPANTS
+    printed = ", ".join(f"{q} {f:.3f}" for q, f in PAPER_F.items())
+    here = f"({k - 1}, {(k - 1) * (n - 1)}), ({k - 1}, {k * n - k}) and (1, {n - 1})"
+    return (
+        f"The paper printed F({PAPER_DF[0]}, {PAPER_DF[1]}) for its {m} participants and 3 conditions "
+        f"({printed}). With {m} participants no standard ANOVA of that design gives df2 = {PAPER_DF[1]}: "
+        f"the repeated-measures ANOVA has (2, {2 * (m - 1)}), the one-way ANOVA on the participant x "
+        f"condition means (2, {3 * m - 3}), and the repeated-measures ANOVA with the lower-bound correction "
+        f"(1, {m - 1}). Here, with n = {n} and k = {k}, the three are {here}. The one-way ANOVA on "
+        "the means, what the paper describes, treats one participant's means as independent groups; it "
+        "is reported, labelled, after the repeated-measures analysis, which stays the primary one."
+    )
 
 
 def _question_blocks(q: str, qr: QuestionResults) -> list[Block]:
     rm = qr.rm_anova.iloc[0]
+    paper, every = qr.paper_oneway_anova.iloc[0], qr.all_ratings_anova.iloc[0]
     blocks = [
         Block("h2", f"{q}"),
         Block("h3", "Descriptives (participant means: n = participants)"),
@@ -124,19 +100,33 @@ def _question_blocks(q: str, qr: QuestionResults) -> list[Block]:
         Block("h3", "Non-parametric check: Friedman test and Wilcoxon signed-rank tests (Bonferroni)"),
         Block("p", f"Friedman: {friedman_sentence(qr.friedman.iloc[0])}."),
         Block("table", table=qr.wilcoxon),
-        Block("h3", "The paper's analysis: between-subjects one-way ANOVA on all ratings"),
+        Block(
+            "h3",
+            "The paper's analysis (section 6.2), secondary: one-way ANOVA on the participant x condition "
+            "means, Bonferroni t-tests with pooled SD",
+        ),
         Block(
             "p",
-            f"Treating each of the {int(qr.oneway_anova.iloc[0]['n'])} ratings as an independent observation "
-            f"(as the paper's analysis does): {oneway_sentence(qr.oneway_anova.iloc[0])}. This ignores that "
-            "each participant gave many ratings, so its df and p overstate the evidence; the "
-            "repeated-measures analysis above is the one to report.",
+            f"{q}: {oneway_sentence(paper)} on the {int(paper['n']) * int(rm['k'])} participant x condition "
+            f"means of n = {int(paper['n'])} participants, taken as independent groups (the paper reported "
+            f"{_paper_printed(q)}).",
         ),
-        Block("table", table=qr.oneway_anova.drop(columns="design")),
+        Block("table", table=qr.paper_oneway_anova),
+        Block("ul", items=tuple(between_t_sentence(r) for _, r in qr.paper_pairwise_t.iterrows())),
+        Block("table", table=qr.paper_pairwise_t),
+        Block("h3", "All ratings as independent observations (not the paper's analysis; comparison only)"),
+        Block(
+            "p",
+            f"Treating each of the {int(every['n'])} ratings as an independent observation: "
+            f"{oneway_sentence(every)}. This counts the ratings of one participant as many participants, "
+            "so its df and p overstate the evidence; the repeated-measures analysis above is the one to "
+            "report.",
+        ),
+        Block("table", table=qr.all_ratings_anova.drop(columns="design")),
         Block(
             "p", "Pairwise t-tests on all ratings with pooled SD (R's pairwise.t.test default), Bonferroni:"
         ),
-        Block("table", table=qr.pairwise_between),
+        Block("table", table=qr.all_ratings_pairwise_t),
         Block("p", "Descriptives over all ratings (n = ratings):"),
         Block("table", table=qr.descriptives_ratings),
     ]
@@ -160,12 +150,7 @@ def _question_blocks(q: str, qr: QuestionResults) -> list[Block]:
 def report_blocks(results: StudyResults, *, figure: str = "figure.png") -> list[Block]:
     """The whole report, in order."""
     r = results.ratings
-    excluded = (
-        f"{len(r.excluded_participants)} participants excluded by the study's rules "
-        f"({', '.join(r.excluded_participants)}), {r.n_rows_excluded} of {r.n_rows} rows dropped"
-        if r.excluded_participants
-        else f"no participant excluded (all {r.n_rows} rows analysed)"
-    )
+    excluded = exclusion_text(r)
     summary = []
     for q, qr in results.questions.items():
         worst = qr.pairwise_t.sort_values("p_bonf").iloc[-1]
@@ -187,14 +172,17 @@ def report_blocks(results: StudyResults, *, figure: str = "figure.png") -> list[
                 "condition mean ratings, Mauchly's test and Greenhouse-Geisser correction, generalised eta "
                 "squared; paired t-tests between all pairs of conditions, Bonferroni-corrected, with d_z.",
                 "Robustness: Friedman test and Wilcoxon signed-rank tests (Bonferroni) on the same means.",
-                "The paper's analysis (between-subjects one-way ANOVA on all ratings) is shown, labelled, "
-                "for comparison only.",
+                "The paper's analysis (section 6.2: one-way ANOVA on the participant x condition means and "
+                "Bonferroni-corrected pooled-SD t-tests on them) is reported, labelled, as secondary; an "
+                "ANOVA on all ratings as independent observations is shown for comparison only.",
                 f"Computed with engine '{results.engine}' for the ANOVA and paired t-tests.",
             ),
         ),
         Block("h2", "Summary"),
         Block("ul", items=tuple(summary)),
-        Block("img", text=figure),
+        Block("h2", "The paper's analysis and its degrees of freedom"),
+        Block("p", paper_df_note(r.n_participants, len(r.conditions))),
+        Block("img", text=figure, items=("mean rating per condition and question",)),
         Block(
             "p",
             f"Figure: mean rating per condition and question. Error bars: {ERROR_BARS}. Brackets: "
@@ -206,66 +194,3 @@ def report_blocks(results: StudyResults, *, figure: str = "figure.png") -> list[
     blocks.append(Block("h2", "Software"))
     blocks.append(Block("ul", items=tuple(f"{k} {v}" for k, v in results.software.items())))
     return blocks
-
-
-def _markdown_table(table: pd.DataFrame) -> str:
-    header = "| " + " | ".join(map(str, table.columns)) + " |"
-    rule = "|" + "|".join("---" for _ in table.columns) + "|"
-    rows = [
-        "| " + " | ".join(_cell(c, v) for c, v in zip(table.columns, row, strict=True)) + " |"
-        for row in table.itertuples(index=False)
-    ]
-    return "\n".join([header, rule, *rows])
-
-
-def to_markdown(blocks: list[Block]) -> str:
-    out = []
-    for b in blocks:
-        if b.kind in ("h1", "h2", "h3"):
-            out.append("#" * int(b.kind[1]) + " " + b.text)
-        elif b.kind == "p":
-            out.append(b.text)
-        elif b.kind == "ul":
-            out.append("\n".join(f"- {item}" for item in b.items))
-        elif b.kind == "table":
-            out.append(_markdown_table(b.table))
-        elif b.kind == "img":
-            out.append(f"![figure]({b.text})")
-    return "\n\n".join(out) + "\n"
-
-
-_CSS = (
-    "body{font-family:system-ui,sans-serif;max-width:60rem;margin:2rem auto;padding:0 1rem;line-height:1.45}"
-    "table{border-collapse:collapse;margin:.5rem 0 1rem;font-size:.9rem}"
-    "th,td{border-bottom:1px solid #ccc;padding:.2rem .6rem;text-align:right}"
-    "th:first-child,td:first-child{text-align:left}img{max-width:100%}"
-)
-
-
-def to_html(blocks: list[Block], *, title: str = "Perceptual study: statistics report") -> str:
-    out = [
-        f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
-        f"<style>{_CSS}</style></head><body>",
-    ]
-    for b in blocks:
-        if b.kind in ("h1", "h2", "h3"):
-            out.append(f"<{b.kind}>{html.escape(b.text)}</{b.kind}>")
-        elif b.kind == "p":
-            out.append(f"<p>{html.escape(b.text)}</p>")
-        elif b.kind == "ul":
-            out.append("<ul>" + "".join(f"<li>{html.escape(i)}</li>" for i in b.items) + "</ul>")
-        elif b.kind == "table":
-            head = "".join(f"<th>{html.escape(str(c))}</th>" for c in b.table.columns)
-            body = "".join(
-                "<tr>"
-                + "".join(
-                    f"<td>{html.escape(_cell(c, v))}</td>" for c, v in zip(b.table.columns, row, strict=True)
-                )
-                + "</tr>"
-                for row in b.table.itertuples(index=False)
-            )
-            out.append(f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>")
-        elif b.kind == "img":
-            out.append(f"<img src='{html.escape(b.text)}' alt='mean rating per condition and question'>")
-    out.append("</body></html>")
-    return "\n".join(out) + "\n"

@@ -1,219 +1,192 @@
-"""Simulated studies with known effects, written in the ratings export's layout (docs/export.md).
+"""The simulate command: a simulated ratings export of any protocol, its data dictionary and its config.
 
-Feeds the tests and bench/analysis.py, and lets a researcher rehearse the analysis before data exist.
+`python -m analysis simulate OUT.csv --protocol sliders ...` (or `python -m analysis.simulate`, the same
+code path through analysis.cli) writes OUT.csv, OUT.dictionary.json and OUT.config.json.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import asdict, dataclass, replace
-from datetime import UTC, datetime
+import logging
+import sys
+from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
+from analysis.cli import Command, run_command
+from analysis.protocols import PAIRWISE, PROTOCOLS, SIDE_BY_SIDE, SLIDERS, dictionary_dict, dictionary_path
+from analysis.simulation.common import SimulationError
+from analysis.simulation.pairwise import PairwiseConfig, simulate_pairwise
+from analysis.simulation.side_by_side import SimulationConfig, no_effect, side_by_side_design, simulate_study
+from analysis.simulation.sliders import SliderConfig, simulate_sliders
 
-from analysis.ratings import EXPORT_COLUMNS, POSITIONS, RATING_MAX, RATING_MIN
-from analysis.stats import DEFAULT_CONDITION_ORDER
-
-
-class SimulationError(ValueError):
-    """A simulation config that cannot describe a study."""
-
-
-@dataclass(frozen=True)
-class SimulationConfig:
-    """One simulated study: every participant rates every condition on every question in every trial.
-
-    Latent rating = baseline + effects[question][condition] + participant intercept (sd participant_sd)
-    + participant x condition slope (sd slope_sd) + utterance effect (sd utterance_sd) + noise (sd
-    residual_sd); the answer is the latent rating rounded and clipped to 1..7. `effects` maps a question
-    to one shift per condition (same order as `conditions`); all zero is the no-effect study. The last
-    n_excluded participants are marked excluded and answer uniformly at random, like inattentive raters.
-    """
-
-    n_participants: int = 20
-    n_trials: int = 15
-    conditions: tuple[str, ...] = DEFAULT_CONDITION_ORDER
-    effects: tuple[tuple[str, tuple[float, ...]], ...] = (
-        ("Q1", (0.0, -1.0, -0.5)),
-        ("Q2", (0.0, -1.0, -0.5)),
-        ("Q3", (0.0, -1.0, -0.5)),
-    )
-    baseline: float = 4.5
-    participant_sd: float = 0.8
-    slope_sd: float = 0.3
-    utterance_sd: float = 0.3
-    residual_sd: float = 1.2
-    n_excluded: int = 0
-    seed: int = 0
-    n_lists: int = 6
-    start: str = "2026-01-01T09:00:00+00:00"
-    trial_duration_s: float = 25.0
-
-    def __post_init__(self) -> None:
-        if self.n_participants < 1 or self.n_trials < 1:
-            raise SimulationError(
-                f"need at least 1 participant and 1 trial, got {self.n_participants} and {self.n_trials}"
-            )
-        if not 2 <= len(self.conditions) <= len(POSITIONS):
-            raise SimulationError(
-                f"a trial shows its conditions side by side in {len(POSITIONS)} positions, so 2 to "
-                f"{len(POSITIONS)} conditions can be simulated, got {len(self.conditions)}"
-            )
-        if len(set(self.conditions)) != len(self.conditions):
-            raise SimulationError(f"conditions {self.conditions} name a condition twice")
-        if not self.effects:
-            raise SimulationError("effects names no question")
-        for question, shifts in self.effects:
-            if len(shifts) != len(self.conditions):
-                raise SimulationError(
-                    f"effects for {question} have {len(shifts)} values, there are {len(self.conditions)} "
-                    f"conditions ({', '.join(self.conditions)})"
-                )
-        if len({q for q, _ in self.effects}) != len(self.effects):
-            raise SimulationError("effects name a question twice")
-        for name in ("participant_sd", "slope_sd", "utterance_sd", "residual_sd"):
-            if getattr(self, name) < 0:
-                raise SimulationError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if not 0 <= self.n_excluded <= self.n_participants:
-            raise SimulationError(f"n_excluded {self.n_excluded} is not in 0..{self.n_participants}")
-        if self.n_lists < 1 or self.trial_duration_s <= 0:
-            raise SimulationError(
-                f"n_lists {self.n_lists} and trial_duration_s {self.trial_duration_s} must be > 0"
-            )
-        datetime.fromisoformat(self.start)
-
-    @property
-    def questions(self) -> tuple[str, ...]:
-        return tuple(q for q, _ in self.effects)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, values: dict) -> SimulationConfig:
-        """Inverse of to_dict, also for its JSON form (lists back to tuples)."""
-        values = dict(values)
-        if "conditions" in values:
-            values["conditions"] = tuple(values["conditions"])
-        if "effects" in values:
-            values["effects"] = tuple(
-                (str(q), tuple(float(v) for v in shifts)) for q, shifts in values["effects"]
-            )
-        return cls(**values)
+log = logging.getLogger("analysis.simulate")
+Config = SimulationConfig | SliderConfig | PairwiseConfig
+CONFIGS: dict[str, type] = {SIDE_BY_SIDE: SimulationConfig, SLIDERS: SliderConfig, PAIRWISE: PairwiseConfig}
 
 
-def no_effect(config: SimulationConfig | None = None) -> SimulationConfig:
-    """The same study (by default SimulationConfig()) with every condition effect set to zero."""
-    config = config if config is not None else SimulationConfig()
-    return replace(config, effects=tuple((q, tuple(0.0 for _ in shifts)) for q, shifts in config.effects))
+def protocol_of(config: Config) -> str:
+    return next(p for p, cls in CONFIGS.items() if isinstance(config, cls))
 
 
-def simulate_study(config: SimulationConfig) -> pd.DataFrame:
-    """One row per answer, columns EXPORT_COLUMNS in order, values as the CSV export writes them.
-
-    Trial t of participant p shows utterance (t + p) mod n_trials; condition c sits at position
-    (c + t + p) mod n_conditions of left, centre, right (left, right with 2 conditions). Trials are in a
-    per-participant shuffled order. excluded is the text "true" / "false" as in the CSV.
-    """
-    rng = np.random.default_rng(config.seed)
-    n_p, n_t, k = config.n_participants, config.n_trials, len(config.conditions)
-    questions = config.questions
-    n_q = len(questions)
-    positions = POSITIONS if k == 3 else (POSITIONS[0], POSITIONS[-1])[:k]
-    effects = np.array([shifts for _, shifts in config.effects])  # (Q, k)
-
-    participant = rng.normal(0, config.participant_sd, (n_p, 1, 1, 1))
-    slope = rng.normal(0, config.slope_sd, (n_p, 1, k, 1))
-    utterance_effect = rng.normal(0, config.utterance_sd, n_t)
-    p_idx = np.arange(n_p)[:, None, None, None]
-    t_idx = np.arange(n_t)[None, :, None, None]
-    c_idx = np.arange(k)[None, None, :, None]
-    q_idx = np.arange(n_q)[None, None, None, :]
-    utterance = (t_idx + p_idx) % n_t  # (P, T, 1, 1)
-    latent = (
-        config.baseline
-        + effects.T[None, None, :, :]  # (1, 1, k, Q)
-        + participant
-        + slope
-        + utterance_effect[utterance]
-        + rng.normal(0, config.residual_sd, (n_p, n_t, k, n_q))
-    )  # (P, T, k, Q)
-    rating = np.clip(np.rint(latent), RATING_MIN, RATING_MAX).astype(int)
-    excluded = np.arange(n_p) >= n_p - config.n_excluded
-    rating[excluded] = rng.integers(RATING_MIN, RATING_MAX + 1, rating[excluded].shape)
-
-    shape = (n_p, n_t, k, n_q)
-    order = np.argsort(rng.random((n_p, n_t)), axis=1)  # realised trial order per participant
-    trial_index = np.empty((n_p, n_t), dtype=int)
-    np.put_along_axis(trial_index, order, np.arange(n_t)[None, :].repeat(n_p, 0), axis=1)
-    response_ms = rng.lognormal(np.log(4000), 0.4, (n_p, n_t)).astype(int)
-    start = np.datetime64(datetime.fromisoformat(config.start).astimezone(UTC).replace(tzinfo=None), "s")
-    # participant p starts p hours after the first; a trial is stored when it ends
-    offset_s = 3600 * np.arange(n_p)[:, None] + np.rint(config.trial_duration_s * (trial_index + 1)).astype(
-        int
-    )
-    submitted = np.char.add(
-        np.datetime_as_string(start + offset_s.astype("timedelta64[s]"), unit="s"), "+00:00"
-    )
-    width = len(str(n_p))
-    pid = np.array([f"sim{i:0{width}d}" for i in range(n_p)])
-    table = pd.DataFrame(
-        {
-            "participant_id": np.broadcast_to(pid[:, None, None, None], shape).ravel(),
-            "list_id": np.broadcast_to(p_idx % config.n_lists, shape).ravel(),
-            "trial_index": np.broadcast_to(trial_index[:, :, None, None], shape).ravel(),
-            "utterance_id": np.broadcast_to(
-                np.array([f"utt{u:02d}" for u in range(n_t)])[utterance], shape
-            ).ravel(),
-            "position": np.array(positions)[np.broadcast_to((c_idx + t_idx + p_idx) % k, shape)].ravel(),
-            "condition": np.array(config.conditions)[np.broadcast_to(c_idx, shape)].ravel(),
-            "question": np.array(questions)[np.broadcast_to(q_idx, shape)].ravel(),
-            "rating": rating.ravel(),
-            "response_time_ms": np.broadcast_to(response_ms[:, :, None, None], shape).ravel(),
-            "submitted_at": np.broadcast_to(submitted[:, :, None, None], shape).ravel(),
-            "excluded": np.where(
-                np.broadcast_to(excluded[:, None, None, None], shape), "true", "false"
-            ).ravel(),
-        }
-    )
-    table = table.sort_values(["participant_id", "trial_index"], kind="stable").reset_index(drop=True)
-    return table[list(EXPORT_COLUMNS)]
+def simulate(config: Config):
+    """The simulated export (a DataFrame in the export's layout) of any protocol's config."""
+    if isinstance(config, SliderConfig):
+        return simulate_sliders(config)
+    if isinstance(config, PairwiseConfig):
+        return simulate_pairwise(config)
+    return simulate_study(config)
 
 
-def write_simulated_export(config: SimulationConfig, path: Path) -> tuple[Path, Path]:
-    """Write the simulated export CSV and, beside it, the config that made it (<name>.config.json)."""
+def design_of(config: Config):
+    return side_by_side_design(config) if isinstance(config, SimulationConfig) else config.design()
+
+
+def config_dict(config: Config) -> dict:
+    """The JSON form written beside the CSV: the protocol, then the config's fields."""
+    return {"protocol": protocol_of(config), **config.to_dict()}
+
+
+def config_from_dict(values: dict, *, source: str = "config") -> Config:
+    """Inverse of config_dict."""
+    values = dict(values)
+    protocol = values.pop("protocol", SIDE_BY_SIDE)
+    if protocol not in CONFIGS:
+        raise SimulationError(f"{source}: protocol {protocol!r} is not one of {', '.join(PROTOCOLS)}")
+    try:
+        return CONFIGS[protocol].from_dict(values)
+    except TypeError as exc:
+        raise SimulationError(f"{source}: {exc}") from None
+
+
+def write_simulated_export(config: Config, path: Path) -> tuple[Path, Path, Path]:
+    """Write the export CSV and, beside it, its data dictionary (.dictionary.json) and .config.json."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    simulate_study(config).to_csv(path, index=False)
+    simulate(config).to_csv(path, index=False)
+    dictionary = dictionary_path(path)
+    dictionary.write_text(json.dumps(dictionary_dict(design_of(config)), indent=2) + "\n")
     config_path = path.with_suffix(".config.json")
-    config_path.write_text(json.dumps(config.to_dict(), indent=2) + "\n")
-    return path, config_path
+    config_path.write_text(json.dumps(config_dict(config), indent=2) + "\n")
+    return path, dictionary, config_path
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(t.strip() for t in text.split(",") if t.strip())
+
+
+def _numbers(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(t) for t in _names(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a comma-separated list of numbers: {text!r}") from None
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("out", type=Path, help="CSV to write; .dictionary.json and .config.json go beside it")
+    parser.add_argument("--protocol", choices=PROTOCOLS, default=None, help="default side-by-side")
+    parser.add_argument("--config", type=Path, help="a .config.json written by an earlier simulation")
+    parser.add_argument(
+        "--participants", type=int, help="participants (default 20, 125 sliders, 40 pairwise)"
+    )
+    parser.add_argument("--trials", type=int, help="side-by-side trials per participant (default 15)")
+    parser.add_argument("--pages", type=int, help="slider pages per participant (default 10)")
+    parser.add_argument("--per-page", type=int, help="slider conditions per page (default all)")
+    parser.add_argument("--repeats", type=int, help="pairwise: times each participant judges each pair")
+    parser.add_argument("--conditions", type=_names, help="comma-separated condition names")
+    parser.add_argument(
+        "--effects",
+        type=_numbers,
+        help="one number per condition: side-by-side shifts, slider means (0..100), pairwise strengths",
+    )
+    parser.add_argument("--references", type=_names, help="hidden reference conditions (sliders, pairwise)")
+    parser.add_argument("--forced-choice", action="store_true", help="pairwise: +1/-1 answers only")
+    parser.add_argument("--excluded", type=int, help="participants failing the attention checks (excluded)")
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--no-effect", action="store_true", help="every condition effect zero")
+
+
+def build_config(args: argparse.Namespace) -> Config:
+    """The config the options describe: --config's file (or the protocol's defaults), then the options."""
+    if args.config is not None:
+        config = config_from_dict(
+            json.loads(args.config.read_text(encoding="utf-8")), source=str(args.config)
+        )
+        if args.protocol is not None and args.protocol != protocol_of(config):
+            raise SimulationError(
+                f"--protocol {args.protocol} but {args.config} is a {protocol_of(config)} study"
+            )
+    else:
+        config = CONFIGS[args.protocol or SIDE_BY_SIDE]()
+    changes: dict[str, object] = {}
+    for option, field_name in (
+        ("participants", "n_participants"),
+        ("excluded", "n_excluded"),
+        ("seed", "seed"),
+    ):
+        if getattr(args, option) is not None:
+            changes[field_name] = getattr(args, option)
+    for option, field_name, protocol in (("trials", "n_trials", SIDE_BY_SIDE), ("pages", "n_pages", SLIDERS),
+                                         ("per_page", "per_page", SLIDERS), ("repeats", "repeats", PAIRWISE),
+                                         ("references", "reference_conditions", SLIDERS)):  # fmt: skip
+        value = getattr(args, option)
+        if value is None:
+            continue
+        if option == "references" and isinstance(config, PairwiseConfig):
+            protocol = PAIRWISE
+        if protocol_of(config) != protocol:
+            raise SimulationError(f"--{option.replace('_', '-')} applies to {protocol} studies only")
+        changes[field_name] = value
+    if args.forced_choice:
+        if not isinstance(config, PairwiseConfig):
+            raise SimulationError("--forced-choice applies to pairwise studies only")
+        changes["forced_choice"] = True
+    if args.conditions is not None:
+        changes["conditions"] = args.conditions
+        if args.effects is None and not isinstance(config, SimulationConfig):
+            raise SimulationError("--conditions needs --effects: one number per condition")
+    if args.effects is not None:
+        if isinstance(config, SimulationConfig):
+            changes["effects"] = tuple((q, args.effects) for q in config.questions)
+        else:
+            changes["means" if isinstance(config, SliderConfig) else "strengths"] = args.effects
+    if (
+        args.conditions is not None
+        and "reference_conditions" not in changes
+        and not isinstance(config, SimulationConfig)
+    ):
+        changes["reference_conditions"] = tuple(
+            c for c in config.reference_conditions if c in args.conditions
+        )
+    config = replace(config, **changes)
+    if args.no_effect:
+        config = no_effect(config) if isinstance(config, SimulationConfig) else config.no_effect()
+    return config
+
+
+def run(args: argparse.Namespace) -> None:
+    config = build_config(args)
+    csv_path, dictionary, config_path = write_simulated_export(config, args.out)
+    log.info(
+        "wrote %s (%s, %d participants), %s and %s",
+        csv_path,
+        protocol_of(config),
+        config.n_participants,
+        dictionary,
+        config_path,
+    )
+
+
+COMMAND = Command(
+    name="simulate",
+    help="write a simulated ratings export (docs/export.md) of any protocol to rehearse the analysis",
+    add_arguments=add_arguments,
+    run=run,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m analysis.simulate", description="Write a simulated ratings export (docs/export.md)."
-    )
-    parser.add_argument("out", type=Path, help="CSV to write; the config goes beside it as .config.json")
-    parser.add_argument("--participants", type=int, default=20)
-    parser.add_argument("--trials", type=int, default=15)
-    parser.add_argument("--excluded", type=int, default=0, help="participants marked excluded")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--no-effect", action="store_true", help="every condition effect zero")
-    args = parser.parse_args(argv)
-    try:
-        config = SimulationConfig(
-            n_participants=args.participants, n_trials=args.trials, n_excluded=args.excluded, seed=args.seed
-        )
-    except SimulationError as exc:
-        parser.error(str(exc))
-    config = no_effect(config) if args.no_effect else config
-    csv_path, config_path = write_simulated_export(config, args.out)
-    print(f"wrote {csv_path} ({config.n_participants} participants) and {config_path}")
-    return 0
+    return run_command(COMMAND, argv, prog="python -m analysis.simulate")
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())

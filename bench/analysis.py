@@ -1,30 +1,33 @@
-"""Benchmark of the analysis: full statistics of a large simulated study, pingouin and numpy side by side.
+"""Benchmark of the analysis: the paper's design at 10,000 participants (pingouin and numpy side by side),
+and GENEA 2020's slider study (125 participants x 10 pages x 8 conditions) through the whole report.
 
-Run from the repository root: `python -m bench.analysis [--participants 10000] [--repeats 3]`
-(or `python -P bench/analysis.py`); prints a table and writes bench/out/analysis.json.
+Run from the repository root: `python -m bench.analysis [--participants 10000] [--repeats 3]`;
+prints a table and writes bench/out/analysis.json.
 """
 
 from __future__ import annotations
 
-if __name__ == "analysis":
-    # `python bench/analysis.py` puts bench/ first on sys.path, so this file would stand in for the package
-    raise ImportError("bench/analysis.py shadows the analysis package: run it as `python -m bench.analysis`")
-
 import argparse
 import json
 import platform
+import tempfile
 import time
 from collections.abc import Callable
 from itertools import combinations
 from pathlib import Path
 
-import pandas as pd
 import pingouin as pg
 
 from analysis import stats
-from analysis.ratings import validate_ratings
-from analysis.results import analyse, software_versions
-from analysis.simulate import SimulationConfig, simulate_study
+from analysis.document import ReportOptions, software_versions
+from analysis.ratings import read_ratings, validate_ratings
+from analysis.report import build_report, write_report
+from analysis.results import analyse
+from analysis.simulate import write_simulated_export
+from analysis.simulation.pairwise import PairwiseConfig
+from analysis.simulation.side_by_side import SimulationConfig, simulate_study
+from analysis.simulation.sliders import SliderConfig
+from analysis.stats.core import means_long
 
 BUDGET_S = 5.0
 OUT = Path(__file__).resolve().parent / "out" / "analysis.json"
@@ -38,6 +41,18 @@ def best_of(fn: Callable[[], object], repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - start)
     return min(times)
+
+
+def whole_report_s(config: SliderConfig | PairwiseConfig, repeats: int) -> float:
+    """Seconds from the export CSV on disk to the written report (read, check, statistics, figure, files)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        csv, _, _ = write_simulated_export(config, Path(tmp) / "ratings.csv")
+
+        def report() -> None:
+            write_report(build_report(read_ratings(csv), ReportOptions()), Path(tmp) / "report")
+
+        report()  # imports and first-call costs (matplotlib's fonts) out of the timing
+        return best_of(report, repeats)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,11 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     ratings = validate_ratings(export, source="simulated")
     q1 = ratings.data[ratings.data["question"] == "Q1"]
     long_means = stats.participant_means(q1)
-    pg_long = long_means.reset_index().melt(id_vars="participant_id", var_name="condition", value_name="mean")
-    pg_long["condition"] = pd.Categorical(
-        pg_long["condition"], categories=list(long_means.columns), ordered=True
-    )
-    pg_long = pg_long.rename(columns={"participant_id": "subject"})
+    pg_long = means_long(long_means)  # the long table analysis.stats hands to pingouin
     y = long_means.to_numpy(dtype=float)  # (participants, conditions)
     stats.rm_anova(q1, engine="pingouin")  # imports and first-call costs out of the timings
 
@@ -122,6 +133,19 @@ def main(argv: list[str] | None = None) -> int:
                timings["full statistics, 3 questions, engine pingouin"])  # fmt: skip
     verdict = "within" if full < BUDGET_S else "OVER"
     print(f"full statistics: {full:.2f} s, {verdict} the {BUDGET_S:.0f} s budget")
+    sliders = SliderConfig()  # GENEA 2020: 125 participants x 10 pages x 8 conditions
+    timings["sliders 125 x 10 pages x 8 conditions, whole report"] = whole_report_s(sliders, args.repeats)
+    pairwise = PairwiseConfig()
+    timings["pairwise 40 x 5 conditions x 2 repeats, whole report (1000 bootstraps)"] = whole_report_s(
+        pairwise, args.repeats
+    )
+    slider_s = timings["sliders 125 x 10 pages x 8 conditions, whole report"]
+    slider_verdict = "within" if slider_s < BUDGET_S else "OVER"
+    print(
+        f"slider study (GENEA 2020's size), CSV to written report: {slider_s:.2f} s, {slider_verdict} the "
+        f"{BUDGET_S:.0f} s budget; pairwise study: "
+        f"{timings['pairwise 40 x 5 conditions x 2 repeats, whole report (1000 bootstraps)']:.2f} s"
+    )
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(
         json.dumps(
@@ -138,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         + "\n"
     )
-    return 0 if full < BUDGET_S else 1
+    return 0 if full < BUDGET_S and slider_s < BUDGET_S else 1
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 # Independent cross-check of analysis/ against R, on the simulated exports of
 # tests/analysis/test_analysis_crosscheck_r.py. Usage: Rscript tests/analysis/crosscheck.R ratings.csv [ordinal]
-# The two CSVs: python -m analysis.simulate cross.csv --seed 7 --excluded 1
-#   python -c "from analysis.simulate import *; simulate_study(SimulationConfig(seed=3, n_participants=8,
+# The two CSVs: python -m analysis simulate cross.csv --seed 7 --excluded 1
+#   python -c "from analysis.simulation.side_by_side import *; simulate_study(SimulationConfig(seed=3, n_participants=8,
 #     n_trials=6, effects=(('Q1', (0.0, -1.0, -0.5)),))).to_csv('cross_ord.csv', index=False)"  (with `ordinal`)
 # (Debian bookworm: r-base-core 4.2.2, r-cran-afex 1.2-1, r-cran-ordinal 2022.11-16). Prints one line per number.
 suppressPackageStartupMessages({library(afex); library(ordinal)})
@@ -39,8 +39,17 @@ for (q in unique(d$question)) {
   say(paste0(q, ".friedman.chi2"), f$statistic)
   say(paste0(q, ".friedman.p"), f$p.value)
   b <- summary(aov(rating ~ condition, dq))[[1]]
-  say(paste0(q, ".oneway.F"), b[1, "F value"])
-  say(paste0(q, ".oneway.df2"), b[2, "Df"])
+  say(paste0(q, ".all_ratings.F"), b[1, "F value"])
+  say(paste0(q, ".all_ratings.df2"), b[2, "Df"])
+  # the paper's analysis: one-way ANOVA and pooled-SD Bonferroni t-tests on the participant x condition means
+  pa <- summary(aov(rating ~ condition, m))[[1]]
+  say(paste0(q, ".paper.F"), pa[1, "F value"])
+  say(paste0(q, ".paper.df2"), pa[2, "Df"])
+  say(paste0(q, ".paper.p"), pa[1, "Pr(>F)"])
+  pt <- pairwise.t.test(m$rating, m$condition, p.adjust.method = "bonferroni")$p.value
+  say(paste0(q, ".paper.p_bonf.original-predicted"), pt["predicted", "original"])
+  say(paste0(q, ".paper.p_bonf.original-mismatched"), pt["mismatched", "original"])
+  say(paste0(q, ".paper.p_bonf.predicted-mismatched"), pt["mismatched", "predicted"])
   if (length(args) > 1 && args[2] == "ordinal") {
     dq$r <- factor(dq$rating, ordered = TRUE)
     fit <- clm(r ~ condition + factor(participant_id) + factor(utterance_id), data = dq, link = "logit")

@@ -15,7 +15,7 @@ import pytest
 from analysis import stats
 from analysis.ordinal import ordinal_model
 from analysis.ratings import read_ratings
-from analysis.simulate import SimulationConfig, simulate_study
+from analysis.simulation.side_by_side import SimulationConfig, simulate_study
 
 
 def _fingerprint(path: Path) -> tuple[int, int]:
@@ -35,7 +35,8 @@ def study(tmp_path_factory):
 # rm: summary(aov_ez(...)$Anova, multivariate = FALSE) on aggregate(rating ~ participant_id + condition,
 # mean); ges: aov_ez(..., anova_table = list(es = "ges")); pairs: t.test(paired = TRUE) and
 # wilcox.test(paired = TRUE, exact = FALSE, correct = FALSE); friedman.test(wide);
-# oneway: summary(aov(rating ~ condition)) on all ratings
+# all_ratings: summary(aov(rating ~ condition)) on all ratings; paper: summary(aov(rating ~ condition, m)) and
+# pairwise.t.test(m$rating, m$condition, p.adjust.method = "bonferroni") on the means m
 R_RESULTS = {
     "Q1": {
         "rm": {"F": 41.2012085733, "p": 4.93122457737e-10, "ng2": 0.308335099843, "mauchly_W": 0.752896326996,
@@ -44,7 +45,9 @@ R_RESULTS = {
         "p": [3.18056290373e-10, 0.0189675868823, 2.64691015779e-05],
         "wilcoxon_p": [0.000131214086857, 0.0362719704896, 0.00023025362281],
         "friedman": (28.2105263158, 7.48448710939e-07),
-        "oneway": (46.5113201854, 852),
+        "all_ratings": (46.5113201854, 852),
+        "paper": (12.0362442765, 54, 4.75537645183e-05),
+        "paper_p_bonf": [3.6079514208e-05, 0.331332438699, 0.00693781054048],
     },
     "Q3": {
         "rm": {"F": 48.4295129534, "p": 6.20020233657e-11, "ng2": 0.341410687987, "mauchly_W": 0.87530033064,
@@ -53,7 +56,9 @@ R_RESULTS = {
         "p": [7.74893964056e-08, 0.00150755518475, 9.83758249793e-07],
         "wilcoxon_p": [0.000131214086857, 0.00318929245709, 0.000130391082319],
         "friedman": (32.4109589041, 9.16325341465e-08),
-        "oneway": (45.0105383443, 852),
+        "all_ratings": (45.0105383443, 852),
+        "paper": (13.9967175408, 54, 1.26647411506e-05),
+        "paper_p_bonf": [7.83956345444e-06, 0.130258140436, 0.00724973088729],
     },
 }  # fmt: skip
 
@@ -74,7 +79,10 @@ def test_matches_r(study, question, engine):
     fr = stats.friedman(rows).iloc[0]
     assert (fr["chi2"], fr["p"]) == pytest.approx(ref["friedman"], rel=1e-6)
     ow = stats.oneway_anova(rows).iloc[0]
-    assert (ow["F"], ow["df2"]) == pytest.approx(ref["oneway"], rel=1e-6)
+    assert (ow["F"], ow["df2"]) == pytest.approx(ref["all_ratings"], rel=1e-6)
+    paper = stats.paper_oneway_anova(rows).iloc[0]
+    assert (paper["F"], paper["df2"], paper["p"]) == pytest.approx(ref["paper"], rel=1e-6)
+    np.testing.assert_allclose(stats.paper_pairwise_t(rows)["p_bonf"], ref["paper_p_bonf"], rtol=1e-6)
 
 
 def test_ordinal_model_matches_r_clm(tmp_path):

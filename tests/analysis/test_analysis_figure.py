@@ -9,7 +9,7 @@ import pytest
 from analysis.figure import draw_figure, stars
 from analysis.ratings import validate_ratings
 from analysis.results import analyse
-from analysis.simulate import SimulationConfig, no_effect, simulate_study
+from analysis.simulation.side_by_side import SimulationConfig, no_effect, simulate_study
 
 
 def _brackets(ax) -> list:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 import uuid
 from pathlib import Path
 
@@ -11,8 +10,9 @@ import pytest
 from pg_server import ADMIN_DSN, skip_unless_reachable
 from sqlalchemy import create_engine, text
 
-from analysis.ratings import EXPORT_COLUMNS, RatingsError, read_ratings, read_ratings_db, validate_ratings
-from analysis.simulate import SimulationConfig, simulate_study
+from analysis.ratings import RatingsError, read_ratings, read_ratings_db, validate_ratings
+from analysis.simulation.side_by_side import SimulationConfig, simulate_study
+from contracts import EXPORT_COLUMNS
 
 SMALL = SimulationConfig(n_participants=4, n_trials=3, n_excluded=1, seed=5)
 
@@ -25,12 +25,6 @@ def export() -> pd.DataFrame:
 def _write(table: pd.DataFrame, path: Path) -> Path:
     table.to_csv(path, index=False)
     return path
-
-
-def test_export_columns_are_the_documented_contract():
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "export.md").read_text()
-    documented = re.findall(r"^\| `(\w+)` \|", doc, flags=re.MULTILINE)
-    assert tuple(documented) == EXPORT_COLUMNS
 
 
 def test_reads_a_csv_and_applies_the_exclusions(export, tmp_path):

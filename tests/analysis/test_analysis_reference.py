@@ -121,13 +121,42 @@ def test_oneway_anova_plant_growth(plant_growth):
 
 
 def test_pairwise_between_plant_growth(plant_growth):
-    pooled = stats.pairwise_between(plant_growth, pooled_sd=True)
-    welch = stats.pairwise_between(plant_growth, pooled_sd=False)
+    pooled = stats.pairwise_between(plant_growth)
     # R: pairwise.t.test(PlantGrowth$weight, PlantGrowth$group, p.adjust.method = "bonferroni")
     np.testing.assert_allclose(pooled["p_bonf"], [0.5832, 0.2630, 0.01338], rtol=REL)
-    # R: pairwise.t.test(..., pool.sd = FALSE, p.adjust.method = "bonferroni")
-    np.testing.assert_allclose(welch["p_bonf"], [0.7511, 0.1437, 0.02790], rtol=REL)
     assert (pooled["df"] == 27).all()
+
+
+@pytest.fixture(scope="module")
+def plant_growth_as_means() -> pd.DataFrame:
+    """Ratings whose participant x condition means are PlantGrowth's weights: plant i is participant i.
+
+    Two ratings per cell, the weight -/+ 0.5, so each mean is the weight itself.
+    """
+    weights = np.array([CTRL, TRT1, TRT2]).T  # (10 participants, 3 conditions)
+    return pd.DataFrame(
+        {
+            "participant_id": np.repeat([f"p{i}" for i in range(10)], 6),
+            "condition": np.tile(np.repeat(["ctrl", "trt1", "trt2"], 2), 10),
+            "rating": (np.repeat(weights, 2, axis=1) + np.tile([-0.5, 0.5], 3)).ravel(),
+        }
+    )
+
+
+def test_paper_analysis_is_plant_growths_computation(plant_growth_as_means):
+    # the paper's one-way ANOVA on the means ignores that one participant gave all three: on these means it is
+    # R's summary(aov(weight ~ group, data = PlantGrowth)) and
+    # pairwise.t.test(PlantGrowth$weight, PlantGrowth$group, p.adjust.method = "bonferroni")
+    row = stats.paper_oneway_anova(plant_growth_as_means).iloc[0]
+    assert (row["df1"], row["df2"], row["n"]) == (2, 27, 10)
+    assert row["F"] == pytest.approx(4.846088, rel=REL)
+    assert row["p"] == pytest.approx(0.015910, rel=REL)
+    assert row["eta2"] == pytest.approx(0.264148, rel=REL)
+    pairs = stats.paper_pairwise_t(plant_growth_as_means)
+    assert list(pairs.columns) == ["a", "b", "t", "df", "p", "p_bonf"]
+    assert list(zip(pairs.a, pairs.b, strict=True)) == [("ctrl", "trt1"), ("ctrl", "trt2"), ("trt1", "trt2")]
+    np.testing.assert_allclose(pairs["p_bonf"], [0.5832, 0.2630, 0.01338], rtol=REL)
+    assert (pairs["df"] == 27).all()
 
 
 def test_pingouin_columns_we_rely_on(selfesteem):

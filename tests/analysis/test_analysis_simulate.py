@@ -10,14 +10,18 @@ import pandas as pd
 import pytest
 
 from analysis import stats
-from analysis.ratings import EXPORT_COLUMNS, validate_ratings
-from analysis.simulate import SimulationConfig, SimulationError, no_effect, simulate_study
+from analysis.ratings import validate_ratings
+from analysis.simulate import config_from_dict
 from analysis.simulate import main as simulate_main
+from analysis.simulation.common import SimulationError
+from analysis.simulation.side_by_side import SimulationConfig, no_effect, simulate_study
+from contracts import EXPORT_COLUMNS
 
 
 def test_layout_is_the_export():
     table = simulate_study(SimulationConfig(n_participants=6, n_excluded=2))
-    assert tuple(table.columns) == EXPORT_COLUMNS
+    assert tuple(table.columns[: len(EXPORT_COLUMNS)]) == EXPORT_COLUMNS
+    assert (table["other_condition"] == "").all()  # only pairwise rows name another condition
     assert (
         len(table) == 6 * 15 * 3 * 3
     )  # participants x trials x positions x questions, as docs/export.md says
@@ -69,7 +73,6 @@ def test_no_effect_gives_no_significant_main_effect():
         assert stats.friedman(rows).iloc[0]["p"] > 0.05, q
 
 
-@pytest.mark.slow
 def test_the_between_subjects_anova_rejects_too_often_under_the_null():
     # statistics.md: 25.8 % vs 4.6 % in 4,000 simulations; 100 here, seeds 1000..1099
     config = SimulationConfig(effects=(("Q1", (0.0, 0.0, 0.0)),))
@@ -115,7 +118,7 @@ def test_command_writes_the_export_and_its_config(tmp_path):
         simulate_main([str(out), "--participants", "5", "--trials", "4", "--excluded", "1", "--seed", "2"])
         == 0
     )
-    config = SimulationConfig.from_dict(json.loads(out.with_suffix(".config.json").read_text()))
+    config = config_from_dict(json.loads(out.with_suffix(".config.json").read_text()))
     assert config == SimulationConfig(n_participants=5, n_trials=4, n_excluded=1, seed=2)
     again = simulate_study(config)
     written = pd.read_csv(out, dtype={"excluded": str})
