@@ -29,9 +29,13 @@ node_modules/.installed: package.json package-lock.json
 	@touch $@
 
 # Debian's chromium drives the browser tests (Playwright downloads no browser of its own here).
+# Debian packages whose command has the package's name: chromium (browser tests, render), ffmpeg (render),
+# espeak-ng (the study's spoken checks: python -m generator spoken-checks, tests/generator/test_spoken_checks.py)
+SYSTEM_PACKAGES := chromium ffmpeg espeak-ng
 system-packages:
-	@command -v chromium >/dev/null 2>&1 || { $(SUDO) apt-get update -q && \
-		$(SUDO) DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends chromium; }
+	@missing=""; for p in $(SYSTEM_PACKAGES); do command -v $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then $(SUDO) apt-get update -q && \
+		$(SUDO) DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $$missing; fi
 
 test: setup
 	$(PY) -m pytest
@@ -52,6 +56,8 @@ $(DEMO)/stimuli/manifest.json: $(DEMO)/runs/bilstm/best.pt
 	$(PY) -m generator stimuli $(DEMO)/corpus --checkpoint $(DEMO)/runs/bilstm/best.pt \
 		-o $(DEMO)/stimuli --force
 	$(PY) -m generator check-stimuli $(DEMO)/stimuli
+	@# the spoken sound-check digits and in-trial check instructions (espeak-ng), beside the stimuli
+	$(PY) -m generator spoken-checks -o $(DEMO)/stimuli
 
 # The analysis on a simulated export (20 participants, the paper's design) until people have taken the study
 $(DEMO)/report/report.md: | python-env

@@ -2,12 +2,18 @@
 
 Everything comes from the environment, so one file serves a laptop and a production host (docs/deploy.md):
 STUDY_BIND (or HOST and PORT), STUDY_WORKERS, STUDY_THREADS, STUDY_TIMEOUT_S, STUDY_ACCESS_LOG,
-STUDY_LOG_LEVEL, STUDY_FORWARDED_ALLOW_IPS.
+STUDY_LOG_LEVEL, STUDY_FORWARDED_ALLOW_IPS, STUDY_PRELOAD, and STUDY_STIMULI_DIR for the start's preparation.
+
+By default the master imports the app once and prepares the database (study/startup.py: init-db's check, the
+stimuli loaded unless already active) before it forks the workers: a restart serves within about a second.
+STUDY_PRELOAD=0 makes each worker import the app itself (slower to start, but SIGHUP then loads new code;
+scripts/serve.sh then prepares with `flask --app study prepare` first).
 """
 
 from __future__ import annotations
 
 import os
+import sys
 
 
 def _cores() -> int:
@@ -51,6 +57,32 @@ loglevel = os.environ.get("STUDY_LOG_LEVEL", "info")
 # request line (PROLIFIC_PID is in it: keep access logs as private as the database)
 access_log_format = '%(h)s %(t)s "%(r)s" %(s)s %(b)s %(M)sms "%(a)s"'
 proc_name = "study"
+preload_app = os.environ.get("STUDY_PRELOAD", "1") not in ("0", "false", "no")
+# the app reads how many processes share its in-memory state (the login throttle refuses memory storage for
+# more than one: study/throttle.py)
+raw_env = [f"STUDY_SERVER_PROCESSES={workers}"]
 # gunicorn's runtime control socket is one path per user: several studies (or a test run) on one host would
 # fight over it, and nothing here needs it
 control_socket_disable = True
+
+
+def on_starting(server) -> None:
+    """Prepare the database in the master, before it binds the socket and forks (preloaded app only)."""
+    if not preload_app:
+        return
+    # imported here, not at the top: without preload_app the master must not import the app at all, or its
+    # workers would inherit the old code through a SIGHUP
+    from study.startup import prepare_app
+
+    try:
+        for line in prepare_app(server.app.wsgi(), os.environ.get("STUDY_STIMULI_DIR")):
+            print(f"serve: {line}", flush=True)
+    except ValueError as exc:  # every input error of the study is one (manifest, definition, schema, ...)
+        print(f"serve: Error: {exc}", file=sys.stderr, flush=True)
+        sys.exit(1)
+
+
+def post_fork(server, worker) -> None:
+    """A forked worker never uses a database connection of the master's pool (SQLAlchemy's advice)."""
+    if preload_app:
+        server.app.wsgi().extensions["study_db"].engine.dispose(close=False)

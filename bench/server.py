@@ -64,6 +64,9 @@ class Launch:
     port: int = 0  # 0: a free port, chosen at the start
     through_serve_sh: bool = True  # False: gunicorn alone, on a database already prepared
     ready_timeout_s: float = READY_TIMEOUT_S
+    # the checkout whose scripts/serve.sh and code run (bench/restart.py times an older copy against this one)
+    repo: Path = REPO
+    extra_env: tuple[tuple[str, str], ...] = ()  # more environment, e.g. the login throttle's storage
 
 
 @dataclass
@@ -101,8 +104,8 @@ class Server:
 
 def _command(launch: Launch) -> list[str]:
     if launch.through_serve_sh:
-        return ["bash", str(REPO / "scripts" / "serve.sh")]
-    return [sys.executable, "-m", "gunicorn", "-c", str(REPO / "gunicorn.conf.py"), "study.wsgi:app"]
+        return ["bash", str(launch.repo / "scripts" / "serve.sh")]
+    return [sys.executable, "-m", "gunicorn", "-c", str(launch.repo / "gunicorn.conf.py"), "study.wsgi:app"]
 
 
 def wait_until_ready(server: Server, timeout_s: float) -> None:
@@ -124,7 +127,14 @@ def wait_until_ready(server: Server, timeout_s: float) -> None:
 
 
 def start_server(launch: Launch) -> Server:
-    """Start gunicorn on 127.0.0.1 (serve.sh first runs init-db and load-stimuli); wait until `/` answers."""
+    """Start gunicorn on 127.0.0.1 (serve.sh first prepares the database); wait until `/` answers."""
+    server = spawn_server(launch)
+    wait_until_ready(server, launch.ready_timeout_s)
+    return server
+
+
+def spawn_server(launch: Launch) -> Server:
+    """Start gunicorn on 127.0.0.1 (through serve.sh unless told otherwise) without waiting for it."""
     if launch.port == 0:
         launch = replace(launch, port=free_port())
     port = launch.port
@@ -141,16 +151,18 @@ def start_server(launch: Launch) -> Server:
         "STUDY_ACCESS_LOG": str(access_log),
         "STUDY_LOG_LEVEL": "warning",
         "STUDY_SESSION_COOKIE_SECURE": "0",  # plain http on loopback
+        # the launch's checkout first on the path, run by this interpreter (an archived copy has no .venv)
+        "PYTHONPATH": str(launch.repo),
+        "PY": sys.executable,
+        **dict(launch.extra_env),
     }
     with log_path.open("ab") as log:
         process = subprocess.Popen(
             _command(launch),
-            cwd=REPO,
+            cwd=launch.repo,
             env=env,
             stdout=log,
             stderr=subprocess.STDOUT,
             start_new_session=True,
         )
-    server = Server(launch, f"http://127.0.0.1:{port}", process, log_path, access_log)
-    wait_until_ready(server, launch.ready_timeout_s)
-    return server
+    return Server(launch, f"http://127.0.0.1:{port}", process, log_path, access_log)

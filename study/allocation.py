@@ -1,5 +1,6 @@
-"""Starting a participation in the active study (study/active.py): the least-filled list, the reservation and
-the realised trials.
+"""Starting a participation in the active study (study/active.py): the least-filled list, the reservation, the
+realised trials (the rating trials, and a page per in-trial attention check showing the figures of the trial
+before it) and the sound check's number.
 
 Allocation is one database transaction (BEGIN IMMEDIATE on SQLite, SELECT ... FOR UPDATE of the study row on
 PostgreSQL), so that several server processes starting participants at once still fill the lists evenly.
@@ -14,11 +15,10 @@ from sqlalchemy import func, insert, or_, select, update
 from sqlalchemy.orm import Session
 
 from study.active import ActiveStudy
+from study.checks import draw_number
 from study.db import write_transaction
 from study.design import POSITIONS, arrangements, trial_order
 from study.models import Participant, Stimulus, Study, Trial, TrialSlot, Utterance, utcnow
-
-SOUND_CHECK_BEEPS = (2, 3, 4, 5)
 
 
 class AllocationError(ValueError):
@@ -61,6 +61,7 @@ def start_participant(
     screen_width_px: int | None = None,
     screen_height_px: int | None = None,
     user_agent: str | None = None,
+    consent_nonce: str | None = None,
     now: datetime | None = None,
 ) -> str:
     """Reserve the least-filled list, create the participant's trials; returns the public id."""
@@ -110,7 +111,9 @@ def start_participant(
             screen_width_px=screen_width_px,
             screen_height_px=screen_height_px,
             user_agent=(user_agent or "")[:500] or None,
-            sound_check_beeps=secrets.choice(SOUND_CHECK_BEEPS),
+            sound_check_number=draw_number(definition.sound_check.n_digits),
+            sound_check_log=[],
+            consent_nonce=consent_nonce,
         )
         session.add(participant)
         utterances = session.scalars(
@@ -122,7 +125,14 @@ def start_participant(
                 select(Stimulus).join(Utterance).where(Utterance.study_pk == study.pk)
             ).all()
         }
-        layout = arrangements(definition.design, list_id, definition.n_trials)  # per utterance: (l, c, r)
+        # per utterance: (l, c, r); design R draws them from the participant's seed, the others ignore it
+        layout = arrangements(definition.design, list_id, definition.n_trials, seed=seed)
+        # an in-trial check shows the figures of the rating trial just before it, with its spoken instruction
+        pages = [(trial_index, u, None) for trial_index, u in enumerate(order)]
+        pages += [
+            (definition.n_trials + k, order[check.after_n_trials - 1], check.id)
+            for k, check in enumerate(definition.trial_checks)
+        ]
         session.flush()  # the participant's id, for the bulk inserts below
         # two bulk INSERTs rather than 60 ORM objects: allocation holds the study-wide lock, so keep it short
         trial_ids = session.scalars(
@@ -133,8 +143,9 @@ def start_participant(
                     "trial_index": trial_index,
                     "utterance_pk": utterances[u].id,
                     "audio_token": secrets.token_urlsafe(18),
+                    "check_id": check_id,
                 }
-                for trial_index, u in enumerate(order)
+                for trial_index, u, check_id in pages
             ],
         ).all()
         session.execute(
@@ -147,7 +158,7 @@ def start_participant(
                     "stimulus_pk": stimuli[(utterances[u].id, definition.conditions[condition_index])].id,
                     "media_token": secrets.token_urlsafe(18),
                 }
-                for trial_id, u in zip(trial_ids, order, strict=True)
+                for trial_id, (_, u, _) in zip(trial_ids, pages, strict=True)
                 for slot, condition_index in enumerate(layout[u])
             ],
         )

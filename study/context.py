@@ -13,10 +13,11 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from study.active import ActiveStudy, active_study
+from study.clock import server_now
 from study.db import get_session
 from study.errors import ParticipantError
 from study.flow import Step, require_live
-from study.models import Participant, utcnow
+from study.models import Participant
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,7 @@ def visit(
     study = study or running_study()
     session = session or get_session()
     participant = session_participant(session, study, for_update=for_update)
-    now = utcnow()
+    now = server_now()
     if live:
         require_live(participant, now)
     return Visit(study, session, participant, now)

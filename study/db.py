@@ -1,5 +1,6 @@
 """The database connection of the study app: engine per app, one session per request, one write transaction
-at a time, and creating the schema (study/schema.py) for `flask init-db`.
+at a time, and `flask init-db`: the schema (study/schema.py) created once, its version checked after that
+(study/schema_version.py).
 
 SQLite by default (WAL journal and a busy timeout set on every connection; transactions begun explicitly so
 that allocation can take the write lock up front with BEGIN IMMEDIATE), or any SQLAlchemy URL (PostgreSQL via
@@ -16,9 +17,11 @@ from flask import Flask, current_app, g
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
-from study.schema import create_schema
+from study.schema_version import ensure_schema
 
 SQLITE_BUSY_TIMEOUT_MS = 15000
+# a PostgreSQL host that does not answer fails the request (503) in seconds instead of holding the worker
+PG_CONNECT_TIMEOUT_S = 5
 
 
 class DatabaseError(ValueError):
@@ -59,7 +62,8 @@ def make_engine(url: str) -> Engine:
             conn.exec_driver_sql(f"BEGIN {mode}")
 
         return engine
-    return create_engine(url, pool_pre_ping=True)
+    connect_args = {"connect_timeout": PG_CONNECT_TIMEOUT_S} if url.startswith("postgresql") else {}
+    return create_engine(url, pool_pre_ping=True, connect_args=connect_args)
 
 
 def init_app_db(app: Flask) -> None:
@@ -108,9 +112,13 @@ def _close_session(_exc: BaseException | None) -> None:
 
 
 def init_db(*, drop: bool = False) -> str:
-    """Create every table and the ratings_export view (idempotent); `drop=True` first removes them all.
-    Returns the database URL without its password, for messages."""
+    """Create every table and the ratings_export view on an empty database; on one of the current schema
+    version do nothing (no DDL); refuse another version (SchemaVersionError). `drop=True` first removes them
+    all. One transaction holding the write lock; returns what was done, naming the URL without password."""
     engine = study_db().engine
-    with engine.begin() as conn:
-        create_schema(conn, drop=drop)
-    return engine.url.render_as_string(hide_password=True)
+    url = engine.url.render_as_string(hide_password=True)
+    with engine.connect() as conn:
+        if engine.dialect.name == "sqlite":
+            conn.execution_options(sqlite_begin="IMMEDIATE")
+        with conn.begin():
+            return ensure_schema(conn, url, drop=drop)

@@ -1,18 +1,22 @@
-"""The study as data: the definition file (questions, scale, design, checks, completion) read and validated.
+"""The study as data: the definition file (questions, scale, design, attention and sound checks, texts,
+timing) read and validated.
 
 `load-stimuli` reads a definition (STUDY_DEFINITION, default study/definitions/paper.json) and stores it with
-the study in the database, so every server process runs the same definition as the data it collects.
+the study in the database, so every server process runs the same definition as the data it collects. The
+completion and screened-out codes are not here: they are deployment configuration (study/outcomes.py).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from study.design import DESIGNS, n_lists
+from study.texts import StudyTexts, TextsError, texts_from_dict
 
 DEFAULT_DEFINITION = Path(__file__).resolve().parent / "definitions" / "paper.json"
 SUPPORTED_LANGUAGES = ("ja", "en")
@@ -20,8 +24,11 @@ SUPPORTED_LANGUAGES = ("ja", "en")
 # dictionary read (a later schema version will let a definition choose its own scale)
 SCALE_MIN, SCALE_MAX = 1, 7
 SCALE_POINTS = SCALE_MAX - SCALE_MIN + 1
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+CHECK_KINDS = ("page", "trial")
+SOUND_CHECK_DIGITS = (2, 6)  # the sound check's number has this many digits at least / at most
 _ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
+_CLIP_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,31}$")  # checks.schema.json's clip id
 
 
 class DefinitionError(ValueError):
@@ -36,13 +43,45 @@ class Question:
 
 @dataclass(frozen=True)
 class AttentionCheck:
-    """An instructed-answer item shown on its own page after `after_n_trials` trials; `answer` is on the
-    scale (SCALE_MIN..SCALE_MAX)."""
+    """An attention check after `after_n_trials` rating trials; `answer` is on the scale.
+
+    kind "page": an instructed-answer item on its own page (`text` per language). kind "trial": a trial page
+    whose audio is the spoken clip `clip` of the stimulus folder's checks.json asking for `answer` to every
+    question; passed when every one of its answers is within `tolerance` points of `answer`."""
 
     id: str
     after_n_trials: int
     answer: int
-    text: dict[str, str]
+    kind: str = "page"
+    text: dict[str, str] = field(default_factory=dict)
+    clip: str | None = None
+    tolerance: int = 0
+
+    def passes(self, answers: list[int]) -> tuple[bool, int]:
+        """(passed, the largest distance of an answer from the expected one) for a trial check's answers."""
+        deviation = max(abs(a - self.answer) for a in answers)
+        return deviation <= self.tolerance, deviation
+
+
+@dataclass(frozen=True)
+class SoundCheck:
+    """A spoken number of `n_digits` digits drawn per participant; `max_attempts` wrong answers screen out."""
+
+    n_digits: int = 3
+    max_attempts: int = 3
+
+
+@dataclass(frozen=True)
+class Timing:
+    """What the welcome page announces: every clip's length plus this much per page and once per study."""
+
+    per_page_overhead_s: float = 60.0
+    fixed_overhead_s: float = 180.0
+
+    def minutes(self, total_audio_s: float, n_pages: int) -> int:
+        return max(
+            1, math.ceil((total_audio_s + n_pages * self.per_page_overhead_s + self.fixed_overhead_s) / 60)
+        )
 
 
 @dataclass(frozen=True)
@@ -57,13 +96,14 @@ class StudyDefinition:
     questions: tuple[Question, ...]
     scale: dict[str, tuple[str, ...]]  # language -> SCALE_POINTS labels, the first = strongly disagree
     buttons: dict[str, dict[str, str]]  # "play" / "submit" -> language -> label
+    texts: StudyTexts
     attention_checks: tuple[AttentionCheck, ...] = ()
     max_failed_attention_checks: int = 0
+    sound_check: SoundCheck = SoundCheck()
+    timing: Timing = Timing()
     min_screen_width_px: int = 1024
     min_screen_height_px: int = 600
     reservation_minutes: float = 60.0
-    completion_code: str = ""
-    completion_redirect_url: str | None = None
     source: str = field(default="<definition>", compare=False)
 
     def __post_init__(self) -> None:
@@ -114,19 +154,7 @@ class StudyDefinition:
         if len(set(check_ids)) != len(check_ids):
             fail("attention_checks", f"ids must be unique, got {check_ids}")
         for i, c in enumerate(self.attention_checks):
-            if not _ID_RE.match(c.id):
-                fail(f"attention_checks[{i}].id", f"must be a short identifier, got {c.id!r}")
-            if not 1 <= c.after_n_trials <= self.n_trials:
-                fail(
-                    f"attention_checks[{i}].after_n_trials",
-                    f"must be in 1..{self.n_trials}, got {c.after_n_trials}",
-                )
-            if not self.scale_min <= c.answer <= self.scale_max:
-                fail(
-                    f"attention_checks[{i}].answer",
-                    f"must be in {self.scale_min}..{self.scale_max}, got {c.answer}",
-                )
-            self._check_languages(f"attention_checks[{i}].text", c.text, fail)
+            self._check_attention_check(i, c, fail)
         if not 0 <= self.max_failed_attention_checks:
             fail(
                 "exclusion.max_failed_attention_checks",
@@ -139,11 +167,36 @@ class StudyDefinition:
             )
         if not 1 <= self.reservation_minutes <= 24 * 60:
             fail("reservation_minutes", f"must be in 1..1440, got {self.reservation_minutes}")
-        if not self.completion_code and not self.completion_redirect_url:
-            fail("completion", "needs a code or a redirect_url")
-        url = self.completion_redirect_url
-        if url is not None and not url.startswith("https://"):
-            fail("completion.redirect_url", f"must be an https:// URL, got {url!r}")
+        lo, hi = SOUND_CHECK_DIGITS
+        if not lo <= self.sound_check.n_digits <= hi:
+            fail("sound_check.n_digits", f"must be in {lo}..{hi}, got {self.sound_check.n_digits}")
+        if not 1 <= self.sound_check.max_attempts <= 10:
+            fail("sound_check.max_attempts", f"must be in 1..10, got {self.sound_check.max_attempts}")
+        if not 0 <= self.timing.per_page_overhead_s <= 600:
+            fail("timing.per_page_overhead_s", f"must be in 0..600, got {self.timing.per_page_overhead_s}")
+        if not 0 <= self.timing.fixed_overhead_s <= 3600:
+            fail("timing.fixed_overhead_s", f"must be in 0..3600, got {self.timing.fixed_overhead_s}")
+
+    def _check_attention_check(self, i: int, c: AttentionCheck, fail) -> None:
+        where = f"attention_checks[{i}]"
+        if not _ID_RE.match(c.id):
+            fail(f"{where}.id", f"must be a short identifier, got {c.id!r}")
+        if c.kind not in CHECK_KINDS:
+            fail(f"{where}.kind", f"must be one of {list(CHECK_KINDS)}, got {c.kind!r}")
+        if not 1 <= c.after_n_trials <= self.n_trials:
+            fail(f"{where}.after_n_trials", f"must be in 1..{self.n_trials}, got {c.after_n_trials}")
+        if not self.scale_min <= c.answer <= self.scale_max:
+            fail(f"{where}.answer", f"must be in {self.scale_min}..{self.scale_max}, got {c.answer}")
+        if c.kind == "page":
+            self._check_languages(f"{where}.text", c.text, fail)
+            if c.clip is not None:
+                fail(f"{where}.clip", "only an in-trial check (kind 'trial') plays a clip")
+        else:
+            if not c.clip or not _CLIP_RE.match(c.clip):
+                fail(f"{where}.clip", f"must name a clip of checks.json (e.g. 'answer-2'), got {c.clip!r}")
+            span = self.scale_max - self.scale_min
+            if not 0 <= c.tolerance < span:
+                fail(f"{where}.tolerance", f"must be in 0..{span - 1} points, got {c.tolerance}")
 
     def _check_languages(self, field_name: str, texts: dict[str, str], fail) -> None:
         missing = [lang for lang in self.languages if not texts.get(lang)]
@@ -166,13 +219,26 @@ class StudyDefinition:
     def n_lists(self) -> int:
         return n_lists(self.design, self.n_trials)
 
-    def completion_url(self) -> str | None:
-        if self.completion_redirect_url is None:
-            return None
-        return self.completion_redirect_url.replace("{code}", self.completion_code)
-
     def checks_after(self, n_trials_done: int) -> tuple[AttentionCheck, ...]:
+        """The checks due once `n_trials_done` rating trials are answered, in the definition's order."""
         return tuple(c for c in self.attention_checks if c.after_n_trials == n_trials_done)
+
+    @property
+    def trial_checks(self) -> tuple[AttentionCheck, ...]:
+        """The in-trial checks in the definition's order: the k-th is trial page n_trials + k."""
+        return tuple(c for c in self.attention_checks if c.kind == "trial")
+
+    def check(self, check_id: str) -> AttentionCheck | None:
+        return next((c for c in self.attention_checks if c.id == check_id), None)
+
+    def trial_check_index(self, check_id: str) -> int:
+        """The trial_index of an in-trial check's page."""
+        return self.n_trials + [c.id for c in self.trial_checks].index(check_id)
+
+    @property
+    def n_pages(self) -> int:
+        """Trial pages a participant sees: the rating trials and the in-trial checks."""
+        return self.n_trials + len(self.trial_checks)
 
 
 def _get(data: dict[str, Any], key: str, kind: type | tuple[type, ...], src: str, where: str = "") -> Any:
@@ -206,13 +272,25 @@ def definition_from_dict(data: dict[str, Any], *, source: str = "<definition>") 
         raise DefinitionError(f"{src}: the definition must be a JSON object")
     version = _get(data, "schema_version", int, src)
     if version != SCHEMA_VERSION:
+        hint = (
+            " (version 1 kept the completion code in the definition: remove `completion`, set the codes in "
+            "STUDY_COMPLETION_CODE / STUDY_SCREENED_OUT_CODE, docs/study.md)"
+            if version == 1
+            else ""
+        )
         raise DefinitionError(
-            f"{src}: schema_version: this app reads version {SCHEMA_VERSION}, got {version}"
+            f"{src}: schema_version: this app reads version {SCHEMA_VERSION}, got {version}{hint}"
+        )
+    if "completion" in data:
+        raise DefinitionError(
+            f"{src}: completion: the completion and screened-out codes come from the deployment "
+            "(STUDY_COMPLETION_CODE, STUDY_COMPLETION_URL, STUDY_SCREENED_OUT_CODE, STUDY_SCREENED_OUT_URL), "
+            "never from the definition, which is in the repository"
         )
     known = {
         "schema_version", "title", "languages", "language", "default_language", "conditions", "n_trials",
         "design", "questions", "scale", "buttons", "attention_checks", "exclusion", "min_screen",
-        "reservation_minutes", "completion",
+        "reservation_minutes", "sound_check", "timing", "texts",
     }  # fmt: skip
     unknown = sorted(set(data) - known)
     if unknown:
@@ -228,19 +306,7 @@ def definition_from_dict(data: dict[str, Any], *, source: str = "<definition>") 
                 text=_texts(_get(q, "text", dict, src, where), src, where + "text"),
             )
         )
-    checks = []
-    for i, c in enumerate(data.get("attention_checks", [])):
-        if not isinstance(c, dict):
-            raise DefinitionError(f"{src}: attention_checks[{i}]: expected an object, got {c!r}")
-        where = f"attention_checks[{i}]."
-        checks.append(
-            AttentionCheck(
-                id=_get(c, "id", str, src, where),
-                after_n_trials=_get(c, "after_n_trials", int, src, where),
-                answer=_get(c, "answer", int, src, where),
-                text=_texts(_get(c, "text", dict, src, where), src, where + "text"),
-            )
-        )
+    checks = [_attention_check(i, c, src) for i, c in enumerate(_list(data, "attention_checks", src))]
     scale_raw = _get(data, "scale", dict, src)
     scale = {}
     for lang, labels in scale_raw.items():
@@ -256,10 +322,14 @@ def definition_from_dict(data: dict[str, Any], *, source: str = "<definition>") 
     if unknown_exclusion:
         raise DefinitionError(f"{src}: exclusion: unknown rule(s) {unknown_exclusion}")
     screen = data.get("min_screen", {})
-    completion = _get(data, "completion", dict, src)
+    languages = tuple(_get(data, "languages", list, src))
+    try:
+        texts = texts_from_dict(data.get("texts"), languages, source=src)
+    except TextsError as exc:
+        raise DefinitionError(str(exc)) from None
     return StudyDefinition(
         title=_texts(_get(data, "title", dict, src), src, "title"),
-        languages=tuple(_get(data, "languages", list, src)),
+        languages=languages,
         language=_get(data, "language", str, src),
         default_language=_get(data, "default_language", str, src),
         conditions=tuple(_get(data, "conditions", list, src)),
@@ -268,7 +338,10 @@ def definition_from_dict(data: dict[str, Any], *, source: str = "<definition>") 
         questions=tuple(questions),
         scale=scale,
         buttons=buttons,
+        texts=texts,
         attention_checks=tuple(checks),
+        sound_check=_sound_check(data, src),
+        timing=_timing(data, src),
         max_failed_attention_checks=_get(exclusion, "max_failed_attention_checks", int, src, "exclusion.")
         if "max_failed_attention_checks" in exclusion
         else 0,
@@ -281,9 +354,64 @@ def definition_from_dict(data: dict[str, Any], *, source: str = "<definition>") 
         reservation_minutes=float(_get(data, "reservation_minutes", (int, float), src))
         if "reservation_minutes" in data
         else 60.0,
-        completion_code=str(completion.get("code") or ""),
-        completion_redirect_url=completion.get("redirect_url"),
         source=src,
+    )
+
+
+def _list(data: dict[str, Any], key: str, src: str) -> list:
+    return _get(data, key, list, src) if key in data else []
+
+
+def _optional(data: dict[str, Any], key: str, kind, default, src: str, where: str):
+    return _get(data, key, kind, src, where) if key in data else default
+
+
+def _attention_check(i: int, c: Any, src: str) -> AttentionCheck:
+    where = f"attention_checks[{i}]."
+    if not isinstance(c, dict):
+        raise DefinitionError(f"{src}: attention_checks[{i}]: expected an object, got {c!r}")
+    kind = _optional(c, "kind", str, "page", src, where)
+    allowed = {"id", "kind", "after_n_trials", "answer"} | (
+        {"text"} if kind == "page" else {"clip", "tolerance"}
+    )
+    unknown = sorted(set(c) - allowed)
+    if unknown:
+        raise DefinitionError(f"{src}: attention_checks[{i}]: unknown field(s) {unknown} for kind {kind!r}")
+    return AttentionCheck(
+        id=_get(c, "id", str, src, where),
+        kind=kind,
+        after_n_trials=_get(c, "after_n_trials", int, src, where),
+        answer=_get(c, "answer", int, src, where),
+        text=_texts(_get(c, "text", dict, src, where), src, where + "text") if kind == "page" else {},
+        clip=_get(c, "clip", str, src, where) if kind == "trial" else None,
+        tolerance=_optional(c, "tolerance", int, 0, src, where),
+    )
+
+
+def _sound_check(data: dict[str, Any], src: str) -> SoundCheck:
+    raw = _optional(data, "sound_check", dict, {}, src, "")
+    unknown = sorted(set(raw) - {"n_digits", "max_attempts"})
+    if unknown:
+        raise DefinitionError(f"{src}: sound_check: unknown field(s) {unknown}")
+    return SoundCheck(
+        n_digits=_optional(raw, "n_digits", int, SoundCheck.n_digits, src, "sound_check."),
+        max_attempts=_optional(raw, "max_attempts", int, SoundCheck.max_attempts, src, "sound_check."),
+    )
+
+
+def _timing(data: dict[str, Any], src: str) -> Timing:
+    raw = _optional(data, "timing", dict, {}, src, "")
+    unknown = sorted(set(raw) - {"per_page_overhead_s", "fixed_overhead_s"})
+    if unknown:
+        raise DefinitionError(f"{src}: timing: unknown field(s) {unknown}")
+    number = (int, float)
+    return Timing(
+        per_page_overhead_s=float(
+            _optional(raw, "per_page_overhead_s", number, Timing.per_page_overhead_s, src, "timing.")
+        ),
+        fixed_overhead_s=float(
+            _optional(raw, "fixed_overhead_s", number, Timing.fixed_overhead_s, src, "timing.")
+        ),
     )
 
 

@@ -42,7 +42,8 @@ def _wants_json() -> bool:
 def _respond(status: int, key: str, detail: str = "", headers: dict[str, str] | None = None):
     message = t(key)
     if _wants_json():
-        body = {"error": message}
+        # `code` is the message's key (e.g. "listen_first", "answer_changed"), for a page that reacts to it
+        body = {"error": message, "code": key}
         if detail:
             body["detail"] = detail
         return jsonify(body), status, headers or {}

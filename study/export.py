@@ -1,6 +1,6 @@
 """The ratings export (docs/export.md, contracts/export.schema.json): the rows of the `ratings_export` view
-(study/schema.py), their CSV, and the data dictionary beside it. analysis/report.py reads the CSV, or the view
-itself with --db URL.
+(study/schema.py), their CSV, and beside it the data dictionary and the trials file (the playback behind each
+trial page, contracts/trials.schema.json). analysis/report.py reads the CSV, or the view itself with --db URL.
 """
 
 from __future__ import annotations
@@ -11,13 +11,17 @@ from collections.abc import Iterable, Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 
-from sqlalchemy import text
+from sqlalchemy import select, text
+from sqlalchemy.orm import Session
 
-from contracts import EXPORT_COLUMNS, EXPORT_SPEC
+from contracts import EXPORT_COLUMNS, EXPORT_SPEC, TRIALS_COLUMNS
 from study.active import ActiveStudy, active_study
 from study.db import study_db
 from study.definition import StudyDefinition
 from study.files import write_text_atomic
+from study.flow import trial_duration_s
+from study.listening import playback
+from study.models import Event, Participant, Trial
 from study.schema import EXPORT_ORDER_BY, EXPORT_VIEW
 
 DATA_DICTIONARY = """\
@@ -69,6 +73,54 @@ def write_csv(rows: Iterable[dict[str, object]], out: io.TextIOBase) -> int:
     return n
 
 
+def trials_rows(session: Session, study: ActiveStudy) -> list[dict[str, object]]:
+    """One row per trial page of every participant of the study (the columns of contracts/trials.schema.json),
+    ordered by participant_id and trial_index; None where the file has an empty field."""
+    trials = session.execute(
+        select(Trial, Participant.public_id, Participant.language)
+        .join(Participant)
+        .where(Participant.study_pk == study.pk)
+        .order_by(Participant.public_id, Trial.trial_index)
+    ).all()
+    events: dict[int, list[Event]] = {}
+    query = select(Event).join(Trial).join(Participant).where(Participant.study_pk == study.pk)
+    for e in session.scalars(query.order_by(Event.trial_pk, Event.id)):
+        events.setdefault(e.trial_pk, []).append(e)
+    rows = []
+    for trial, public_id, language in trials:
+        duration_s = trial_duration_s(study, trial, language)
+        seen = playback(events.get(trial.id, []), duration_s)
+        rows.append(
+            {
+                "participant_id": public_id,
+                "trial_index": trial.trial_index,
+                "check_id": trial.check_id,
+                "utterance_id": trial.utterance.utterance_id,
+                "audio_duration_s": round(duration_s, 4),
+                "n_plays": seen.n_plays,
+                "n_pauses": seen.n_pauses,
+                "n_hidden": seen.n_hidden,
+                "n_load_errors": seen.n_load_errors,
+                "first_play_at": iso_utc(seen.first_play_at) or None,
+                "first_end_at": iso_utc(seen.first_end_at) or None,
+                "complete_play_s": None if seen.complete_play_s is None else round(seen.complete_play_s, 3),
+                "listened_s": seen.listened_s,
+                "response_time_ms": trial.response_time_ms,
+                "submitted_at": iso_utc(trial.submitted_at) or None,
+            }
+        )
+    return rows
+
+
+def trials_csv(rows: Iterable[dict[str, object]]) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=TRIALS_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
+    return buf.getvalue()
+
+
 def _column_rows(d: StudyDefinition) -> str:
     """The contract's columns, with what this study's definition makes of them."""
     lang = "en" if "en" in d.languages else d.languages[0]
@@ -110,9 +162,9 @@ def data_dictionary(
     )
 
 
-def export_csv(out_path: Path) -> tuple[int, Path]:
-    """Write the CSV and `<stem>.dictionary.md` beside it, each atomically (an existing file is replaced
-    only by a complete one); returns (rows written, dictionary path)."""
+def export_csv(out_path: Path) -> tuple[int, Path, Path]:
+    """Write the CSV, `<stem>.dictionary.md` and `<stem>.trials.csv` beside it, each atomically (an existing
+    file is replaced only by a complete one); returns (rows written, dictionary path, trials path)."""
     out_path = Path(out_path)
     study = active_study()
     if study is None:
@@ -126,9 +178,16 @@ def export_csv(out_path: Path) -> tuple[int, Path]:
     buf = io.StringIO()
     n = write_csv(rows, buf)
     dict_path = out_path.with_name(out_path.stem + ".dictionary.md")
+    trials_path = out_path.with_name(out_path.stem + ".trials.csv")
+    session = study_db().sessionmaker()
+    try:
+        trials = trials_csv(trials_rows(session, study))
+    finally:
+        session.close()
     try:
         write_text_atomic(out_path, buf.getvalue())
         write_text_atomic(dict_path, dictionary)
+        write_text_atomic(trials_path, trials)
     except OSError as exc:
         raise ExportError(f"{out_path}: cannot write the export ({exc.strerror})") from None
-    return n, dict_path
+    return n, dict_path, trials_path

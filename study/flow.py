@@ -1,42 +1,62 @@
 """A participation's steps, from the database alone (no request needed): the next unanswered step, expiry,
-the sound check, saving a trial's answers and an attention check, completion and exclusion (docs/study.md).
-The participant routes (study/participant.py) call these inside their transaction.
+the sound check, saving a trial's answers (after the server saw it played to the end) and an attention
+check's, completion, exclusion and screening out (docs/study.md). The participant routes
+(study/participant.py) call these inside their transaction.
+
+Every step answers a repeat of the same submission as it answered the first (a page whose response was lost
+retries it), and refuses a different second answer with ParticipantError "answer_changed", whose message tells
+the participant to reload.
 """
 
 from __future__ import annotations
 
-import secrets
+import unicodedata
 from dataclasses import dataclass
 from datetime import datetime
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from study.allocation import SOUND_CHECK_BEEPS
-from study.definition import StudyDefinition
+from study.active import ActiveStudy
+from study.checks import draw_number
+from study.definition import AttentionCheck, StudyDefinition
 from study.design import POSITIONS
 from study.errors import ParticipantError
+from study.listening import require_listened
 from study.models import AttentionResponse, Participant, Rating, Trial, as_utc
 
 
 @dataclass(frozen=True)
 class Step:
-    """Where a participant is: "instructions", "trial" (with its index), "check" (with its id) or "end"."""
+    """Where a participant is: "instructions", "trial" (with its index; `check_id` for an in-trial check's
+    page), "check" (an instructed-answer page, with its id) or "end"."""
 
     kind: str
     trial_index: int | None = None
     check_id: str | None = None
 
 
-def next_step(session: Session, participant: Participant, definition: StudyDefinition) -> Step:
-    """The first unanswered step; trials are answered strictly in order, so their count is the next index."""
-    if participant.sound_check_passed_at is None:
-        return Step("instructions")
-    n_done = session.scalar(
+def n_trials_done(session: Session, participant: Participant) -> int:
+    return session.scalar(
         select(func.count())
         .select_from(Trial)
-        .where(Trial.participant_pk == participant.id, Trial.submitted_at.is_not(None))
+        .where(
+            Trial.participant_pk == participant.id,
+            Trial.submitted_at.is_not(None),
+            Trial.check_id.is_(None),
+        )
     )
+
+
+def next_step(session: Session, participant: Participant, definition: StudyDefinition) -> Step:
+    """The first unanswered step; rating trials are answered strictly in order, so their count is the next
+    index; the checks due after that many come first, in the definition's order. A screened-out
+    participant's only step is the end."""
+    if participant.status == "screened_out":
+        return Step("end")
+    if participant.sound_check_passed_at is None:
+        return Step("instructions")
+    n_done = n_trials_done(session, participant)
     answered = set(
         session.scalars(
             select(AttentionResponse.check_id).where(AttentionResponse.participant_pk == participant.id)
@@ -44,10 +64,35 @@ def next_step(session: Session, participant: Participant, definition: StudyDefin
     )
     for check in sorted(definition.attention_checks, key=lambda c: c.after_n_trials):
         if check.after_n_trials <= n_done and check.id not in answered:
+            if check.kind == "trial":
+                return Step("trial", trial_index=definition.trial_check_index(check.id), check_id=check.id)
             return Step("check", check_id=check.id)
     if n_done < definition.n_trials:
         return Step("trial", trial_index=n_done)
     return Step("end")
+
+
+def page_number(session: Session, participant: Participant, definition: StudyDefinition) -> int:
+    """The 1-based number of the participant's current trial page among all n_pages (in-trial checks
+    count as pages, so a check looks like any other page)."""
+    n_checks_done = session.scalar(
+        select(func.count())
+        .select_from(AttentionResponse)
+        .where(AttentionResponse.participant_pk == participant.id, AttentionResponse.kind == "trial")
+    )
+    return n_trials_done(session, participant) + n_checks_done + 1
+
+
+def following_trial_index(definition: StudyDefinition, step: Step) -> int | None:
+    """The trial page after `step` (a trial page) once it is answered, for prefetching its files; None when
+    the next step is not a trial page (an instructed-answer page or the end)."""
+    done = step.trial_index + 1 if step.check_id is None else definition.check(step.check_id).after_n_trials
+    due = list(definition.checks_after(done))
+    if step.check_id is not None:
+        due = due[[c.id for c in due].index(step.check_id) + 1 :]
+    if due:
+        return definition.trial_check_index(due[0].id) if due[0].kind == "trial" else None
+    return done if done < definition.n_trials else None
 
 
 def is_expired(participant: Participant, now: datetime) -> bool:
@@ -68,18 +113,58 @@ def load_trial(session: Session, participant: Participant, trial_index: int) -> 
     ).one_or_none()
 
 
-def answer_sound_check(participant: Participant, answer: str, now: datetime) -> bool:
-    """Count one attempt; True when `answer` is the clip's number of beeps. A wrong count draws a new clip,
-    so guessing again does not pass. Nothing changes once the check is passed."""
-    if participant.sound_check_passed_at is not None:
-        return True
-    participant.sound_check_attempts += 1
-    answer = answer.strip()
-    if not answer.isdigit() or int(answer) != participant.sound_check_beeps:
-        participant.sound_check_beeps = secrets.choice(SOUND_CHECK_BEEPS)
-        return False
-    participant.sound_check_passed_at = now
-    return True
+def _changed(what: str) -> ParticipantError:
+    return ParticipantError(409, "answer_changed", f"{what} was already answered differently")
+
+
+# ---------------------------------------------------------------- the sound check
+
+
+def normalise_number(answer: str) -> str:
+    """What the participant typed, as ASCII digits: full-width digits (a Japanese IME) and spaces allowed."""
+    return "".join(unicodedata.normalize("NFKC", answer).split())
+
+
+def answer_sound_check(
+    participant: Participant, definition: StudyDefinition, answer: str, attempt: int, now: datetime
+) -> str:
+    """One sound-check form: "passed", "wrong" (a new number is drawn) or "screened_out" (the last allowed
+    attempt was wrong). `attempt` is the form's attempt number (the attempts made when it was shown): a
+    repeat of the latest attempt with the same answer gets that attempt's outcome again and costs nothing;
+    anything else already answered is refused ("answer_changed")."""
+    number = normalise_number(answer)
+    log = list(participant.sound_check_log or [])
+    if attempt < len(log):
+        entry = log[attempt]
+        if attempt != len(log) - 1 or entry["answer"] != number:
+            raise _changed(f"sound check attempt {attempt + 1}")
+        if entry["correct"]:
+            return "passed"
+        return "screened_out" if participant.status == "screened_out" else "wrong"
+    if attempt > len(log) or participant.sound_check_passed_at is not None or participant.status != "active":
+        raise _changed(f"the sound check (attempt {attempt + 1}, {len(log)} made)")
+    correct = number == participant.sound_check_number
+    participant.sound_check_log = [*log, {"answer": number, "correct": correct}]
+    participant.sound_check_attempts = len(log) + 1
+    if correct:
+        participant.sound_check_passed_at = now
+        return "passed"
+    if len(log) + 1 >= definition.sound_check.max_attempts:
+        screen_out(participant, f"failed the sound check {len(log) + 1} time(s)", now)
+        return "screened_out"
+    participant.sound_check_number = draw_number(definition.sound_check.n_digits)
+    return "wrong"
+
+
+def screen_out(participant: Participant, reason: str, now: datetime) -> None:
+    """End a participation early: excluded, shown the screened-out code; its list place is released."""
+    participant.status = "screened_out"
+    participant.excluded = True
+    participant.exclusion_reason = reason
+    participant.screened_out_at = now
+
+
+# ---------------------------------------------------------------- trials and attention checks
 
 
 def _stored_answers(session: Session, trial: Trial) -> dict[str, dict[str, int]]:
@@ -89,37 +174,80 @@ def _stored_answers(session: Session, trial: Trial) -> dict[str, dict[str, int]]
     return stored
 
 
+def trial_duration_s(study: ActiveStudy, trial: Trial, language: str) -> float:
+    """The length of the clip a trial page plays: its utterance's audio, or an in-trial check's instruction
+    in the participant's language."""
+    if trial.check_id is None:
+        return trial.utterance.duration_s
+    check = study.definition.check(trial.check_id)
+    return study.checks.clip(check.clip, language).duration_s
+
+
 def save_trial(
     session: Session,
     participant: Participant,
-    definition: StudyDefinition,
+    study: ActiveStudy,
     trial_index: int,
     answers: dict[str, dict[str, int]],
     response_time_ms: int,
     now: datetime,
 ) -> tuple[str, Step]:
-    """Store a trial's answers; returns ("saved" or "already_saved", the next step). An identical resubmission
-    changes nothing; different answers to a saved trial, or a trial that is not the next one, are refused."""
+    """Store a trial page's answers; returns ("saved" or "already_saved", the next step). An identical
+    resubmission changes nothing; different answers to a saved page are refused ("answer_changed"), and so
+    is a page that is not the next one, or one the server has not seen played to the end."""
+    definition = study.definition
     trial = load_trial(session, participant, trial_index)
     if trial is None:
-        raise ParticipantError(
-            404, "not_found", f"trial {trial_index} does not exist (0..{definition.n_trials - 1})"
-        )
+        last = definition.n_pages - 1
+        raise ParticipantError(404, "not_found", f"trial {trial_index} does not exist (0..{last})")
     if trial.submitted_at is not None:
         if _stored_answers(session, trial) != answers:
-            raise ParticipantError(409, "conflict", f"trial {trial_index} was saved with different answers")
+            raise _changed(f"trial {trial_index}")
         return "already_saved", next_step(session, participant, definition)
     step = next_step(session, participant, definition)
     if step.kind != "trial" or step.trial_index != trial_index:
         expected = step.trial_index if step.kind == "trial" else step.kind
         raise ParticipantError(409, "out_of_order", f"trial {trial_index} is not the next step ({expected})")
+    require_listened(
+        session, trial, trial_duration_s(study, trial, participant.language), response_time_ms, now
+    )
     for position in POSITIONS:
         for q in definition.question_ids:
             session.add(Rating(trial_pk=trial.id, position=position, question=q, rating=answers[position][q]))
     trial.submitted_at = now
     trial.response_time_ms = response_time_ms
+    if trial.check_id is not None:
+        check = definition.check(trial.check_id)
+        passed, deviation = check.passes([a for group in answers.values() for a in group.values()])
+        _score(
+            session, participant, definition, check, passed, now, trial_pk=trial.id, max_deviation=deviation
+        )
     session.flush()
     return "saved", complete_if_done(session, participant, definition, now)
+
+
+def _score(
+    session: Session,
+    participant: Participant,
+    definition: StudyDefinition,
+    check: AttentionCheck,
+    passed: bool,
+    now: datetime,
+    **stored: int | None,
+) -> None:
+    session.add(
+        AttentionResponse(
+            participant_pk=participant.id,
+            check_id=check.id,
+            kind=check.kind,
+            expected=check.answer,
+            passed=passed,
+            submitted_at=now,
+            **stored,
+        )
+    )
+    session.flush()
+    apply_exclusion(session, participant, definition, now)
 
 
 def save_attention_check(
@@ -130,23 +258,22 @@ def save_attention_check(
     answer: int,
     now: datetime,
 ) -> Step:
-    """Store an attention check's answer when it is the next step, apply the exclusion rule; the next step."""
+    """Store an instructed-answer page's answer when it is the next step and apply the exclusion rule;
+    returns the next step. The same answer again returns the next step again; another is refused."""
+    stored = session.scalars(
+        select(AttentionResponse).where(
+            AttentionResponse.participant_pk == participant.id, AttentionResponse.check_id == check_id
+        )
+    ).one_or_none()
+    if stored is not None:
+        if stored.answer != answer:
+            raise _changed(f"attention check {check_id!r}")
+        return next_step(session, participant, definition)
     step = next_step(session, participant, definition)
     if step.kind != "check" or step.check_id != check_id:
         raise ParticipantError(409, "out_of_order", f"attention check {check_id!r} is not the next step")
-    check = next(c for c in definition.attention_checks if c.id == check_id)
-    session.add(
-        AttentionResponse(
-            participant_pk=participant.id,
-            check_id=check_id,
-            answer=answer,
-            expected=check.answer,
-            passed=answer == check.answer,
-            submitted_at=now,
-        )
-    )
-    session.flush()
-    apply_exclusion(session, participant, definition)
+    check = definition.check(check_id)
+    _score(session, participant, definition, check, answer == check.answer, now, answer=answer)
     return complete_if_done(session, participant, definition, now)
 
 
@@ -161,8 +288,11 @@ def complete_if_done(
     return step
 
 
-def apply_exclusion(session: Session, participant: Participant, definition: StudyDefinition) -> None:
-    """Rule 1 of docs/study.md: excluded when failed attention checks exceed the definition's allowance."""
+def apply_exclusion(
+    session: Session, participant: Participant, definition: StudyDefinition, now: datetime
+) -> None:
+    """Rule 1 of docs/study.md: failed attention checks beyond the definition's allowance exclude, and the
+    participation ends there (screened out: the screened-out code, never the completion code)."""
     failed = session.scalar(
         select(func.count())
         .select_from(AttentionResponse)
@@ -170,7 +300,5 @@ def apply_exclusion(session: Session, participant: Participant, definition: Stud
     )
     participant.failed_attention_checks = failed
     limit = definition.max_failed_attention_checks
-    participant.excluded = failed > limit
-    participant.exclusion_reason = (
-        f"failed {failed} attention check(s), more than {limit} allowed" if failed > limit else None
-    )
+    if failed > limit and participant.status == "active":
+        screen_out(participant, f"failed {failed} attention check(s), more than {limit} allowed", now)

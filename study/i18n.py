@@ -1,6 +1,7 @@
 """The participant-facing texts of the study app in Japanese and English, and each request's language.
 
-Study-specific texts (questions, scale labels, buttons, title) come from the definition; these are the pages'.
+Study-specific texts (questions, scale labels, buttons, title, and the welcome, consent, instructions and end
+texts of study/texts.py) come from the definition; these are the pages' own.
 """
 
 from __future__ import annotations
@@ -10,16 +11,14 @@ from flask import g, request
 MESSAGES: dict[str, dict[str, str]] = {
     "en": {
         "welcome_heading": "Welcome",
-        "welcome_body": "In this study you watch short animations of a speaking figure and rate their "
-        "gestures. Each page shows three animations side by side with one voice recording; after listening "
-        "to the end, you answer three questions about each animation on a scale from 1 to 7. There are "
-        "{n_trials} pages; the study takes about {minutes} minutes.",
         "welcome_needs": "You need headphones or speakers and a window of at least {width} x {height} "
         "pixels.",
         "consent_heading": "Consent",
-        "consent_body": "Taking part is voluntary and you may stop at any time by closing the page. We store "
-        "your answers, how long you took, and playback events (play, pause, tab switches) under a random "
-        "identifier. We do not store your name. The anonymous data may be published for research.",
+        "consent_researcher": "Who runs the study",
+        "consent_contact": "Contact",
+        "consent_purpose": "Purpose",
+        "consent_stored": "What is stored",
+        "consent_retention": "How long it is kept",
         "consent_checkbox": "I have read the above and agree to take part.",
         "consent_submit": "Start the study",
         "consent_required": "Please tick the box to agree before starting.",
@@ -29,17 +28,15 @@ MESSAGES: dict[str, dict[str, str]] = {
         "again.",
         "noscript": "This study needs JavaScript. Please enable it and reload the page.",
         "instructions_heading": "Instructions",
-        "instructions_body": "On each page, press the play button. The voice and the three animations start "
-        "together. Listen to the end: the questions unlock when the recording has finished. You may play it "
-        "again, but you cannot skip ahead. Then answer the three questions under each animation and "
-        "continue. Your answers are saved as soon as you continue; if the page closes, open the link again "
-        "to resume where you were.",
         "sound_heading": "Sound check",
-        "sound_body": "Press the button to hear a few beeps, then enter how many you heard.",
-        "sound_play": "Play the beeps",
-        "sound_count": "How many beeps did you hear?",
+        "sound_body": "Press the button to hear a number of {n_digits} digits, spoken one digit at a time, "
+        "then type the digits you heard. You have {max_attempts} attempt(s).",
+        "sound_play": "Play the number",
+        "sound_number": "Which number did you hear?",
         "sound_submit": "Continue",
-        "sound_wrong": "That was not the number of beeps played. Please check your sound and listen again.",
+        "sound_wrong": "That was not the number played. A new number has been drawn: please check your sound "
+        "and listen again ({left} attempt(s) left).",
+        "sound_digits_required": "Please type the {n_digits} digits you heard.",
         "attention_heading": "A short check",
         "attention_submit": "Continue",
         "attention_required": "Please choose an answer.",
@@ -48,7 +45,7 @@ MESSAGES: dict[str, dict[str, str]] = {
         "position_centre": "Centre",
         "position_right": "Right",
         "end_heading": "Thank you",
-        "end_body": "All your answers are saved. Your completion code is:",
+        "end_code": "Your code for the recruitment site:",
         "end_redirect": "Return to the recruitment site",
         "end_redirecting": "You are being returned to the recruitment site.",
         "already_done": "This participant id has already taken part in this study.",
@@ -58,7 +55,10 @@ MESSAGES: dict[str, dict[str, str]] = {
         "no_study": "No study is running at the moment.",
         "out_of_order": "This page is not the next one of your session. Please continue from the current "
         "page.",
-        "conflict": "Answers for this page were already saved and differ from these.",
+        "answer_changed": "This page was already answered, with a different answer. Please reload the page "
+        "to continue from where you are.",
+        "listen_first": "The server has not seen this recording played to the end yet. Please play it to the "
+        "end, then send your answers again.",
         "bad_request": "The request could not be understood.",
         "csrf": "Your session has expired or the page is out of date. Please reload the page.",
         "not_found": "This page does not exist.",
@@ -70,6 +70,7 @@ MESSAGES: dict[str, dict[str, str]] = {
         "sent again automatically; if this page does not recover, reload it in a minute.",
         "error_heading": "Sorry",
         "continue_link": "Continue the study",
+        "reload_link": "Reload and continue",
         "playing": "Playing…",
         "play_again": "Play again",
         "listen_to_end": "Please listen to the end before answering.",
@@ -81,17 +82,14 @@ MESSAGES: dict[str, dict[str, str]] = {
     },
     "ja": {
         "welcome_heading": "ようこそ",
-        "welcome_body": "この調査では、話している人物の短いアニメーションを見て、"
-        "そのジェスチャを評価していただきます。"
-        "各ページでは三つのアニメーションが一つの音声と一緒に横に並んで表示されます。最後まで聞いた後、"
-        "それぞれのアニメーションについて三つの質問に1から7の尺度で答えてください。"
-        "全部で{n_trials}ページあり、所要時間は約{minutes}分です。",
         "welcome_needs": "ヘッドホンまたはスピーカーと、{width} x {height} "
         "ピクセル以上のウィンドウが必要です。",
         "consent_heading": "参加への同意",
-        "consent_body": "参加は任意であり、ページを閉じればいつでも中止できます。回答、回答に要した時間、"
-        "再生に関する操作（再生、一時停止、タブの切り替え）を無作為な識別子のもとで記録します。"
-        "氏名は記録しません。匿名化されたデータは研究のために公開されることがあります。",
+        "consent_researcher": "実施者",
+        "consent_contact": "連絡先",
+        "consent_purpose": "目的",
+        "consent_stored": "記録する情報",
+        "consent_retention": "保管期間",
         "consent_checkbox": "上記を読み、参加に同意します。",
         "consent_submit": "調査を始める",
         "consent_required": "始める前に、同意のチェックボックスにチェックを入れてください。",
@@ -102,18 +100,15 @@ MESSAGES: dict[str, dict[str, str]] = {
         "を有効にしてもう一度お試しください。",
         "noscript": "この調査には JavaScript が必要です。有効にしてからページを再読み込みしてください。",
         "instructions_heading": "説明",
-        "instructions_body": "各ページで再生ボタンを押してください。"
-        "音声と三つのアニメーションが同時に始まります。最後まで聞くと質問に回答できるようになります。"
-        "もう一度再生することはできますが、先へ飛ばすことはできません。"
-        "各アニメーションの下にある三つの質問に答えてから次へ進んでください。"
-        "回答は次へ進んだ時点で保存されます。ページが閉じてしまった場合は、"
-        "もう一度リンクを開くと続きから再開できます。",
         "sound_heading": "音声の確認",
-        "sound_body": "ボタンを押すと何回かビープ音が鳴ります。聞こえた回数を入力してください。",
-        "sound_play": "ビープ音を再生",
-        "sound_count": "ビープ音は何回聞こえましたか？",
+        "sound_body": "ボタンを押すと{n_digits}桁の数字が一桁ずつ読み上げられます。"
+        "聞こえた数字を入力してください。回答できるのは{max_attempts}回までです。",
+        "sound_play": "数字を再生",
+        "sound_number": "聞こえた数字は何ですか？",
         "sound_submit": "次へ",
-        "sound_wrong": "再生された回数と一致しません。音が聞こえる状態か確認して、もう一度聞いてください。",
+        "sound_wrong": "再生された数字と一致しません。新しい数字に変わりました。音が聞こえる状態か確認して、"
+        "もう一度聞いてください（残り{left}回）。",
+        "sound_digits_required": "聞こえた{n_digits}桁の数字を入力してください。",
         "attention_heading": "確認の質問",
         "attention_submit": "次へ",
         "attention_required": "回答を選んでください。",
@@ -122,7 +117,7 @@ MESSAGES: dict[str, dict[str, str]] = {
         "position_centre": "中央",
         "position_right": "右",
         "end_heading": "ご協力ありがとうございました",
-        "end_body": "すべての回答が保存されました。完了コードは次のとおりです：",
+        "end_code": "募集サイトに入力するコード：",
         "end_redirect": "募集サイトに戻る",
         "end_redirecting": "募集サイトに戻ります。",
         "already_done": "この参加者IDはすでにこの調査に参加しています。",
@@ -131,7 +126,10 @@ MESSAGES: dict[str, dict[str, str]] = {
         "no_session": "セッションが見つかりません。調査のリンクをもう一度開いてください。",
         "no_study": "現在実施中の調査はありません。",
         "out_of_order": "このページはセッションの次のページではありません。現在のページから続けてください。",
-        "conflict": "このページの回答はすでに保存されており、今回の回答とは異なります。",
+        "answer_changed": "このページには別の回答がすでに保存されています。"
+        "ページを再読み込みして、現在の位置から続けてください。",
+        "listen_first": "この音声が最後まで再生されたことを、サーバーがまだ確認できていません。"
+        "最後まで再生してから、もう一度回答を送信してください。",
         "bad_request": "リクエストを理解できませんでした。",
         "csrf": "セッションの有効期限が切れたか、ページが古くなっています。ページを再読み込みしてください。",
         "not_found": "このページは存在しません。",
@@ -143,6 +141,7 @@ MESSAGES: dict[str, dict[str, str]] = {
         "自動的に再送信されます。回復しない場合は、1分ほど待ってからページを再読み込みしてください。",
         "error_heading": "申し訳ありません",
         "continue_link": "調査を続ける",
+        "reload_link": "再読み込みして続ける",
         "playing": "再生中…",
         "play_again": "もう一度再生",
         "listen_to_end": "回答する前に最後まで聞いてください。",

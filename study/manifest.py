@@ -1,7 +1,8 @@
 """Reading the generator's stimulus manifest (docs/manifest.md) into the study database: `flask load-stimuli`.
 
 The structure is the contract's (contracts.manifest_problems); here the manifest is matched to the study
-definition and every file's sha256 re-verified before anything is written. Loading the same manifest again
+definition and every file's sha256 re-verified before anything is written, and so is the folder's checks.json
+(the spoken checks, study/checks.py). Loading the same manifest again
 changes nothing, and a different study is refused unless `replace` makes it the active one.
 """
 
@@ -14,7 +15,8 @@ from typing import Any
 from flask import current_app
 from sqlalchemy import select, update
 
-from contracts import manifest_problems
+from contracts import CHECKS_NAME, manifest_problems
+from study.checks import read_checks
 from study.db import write_transaction
 from study.definition import DEFAULT_DEFINITION, StudyDefinition, load_definition
 from study.files import sha256_file, sha256_json
@@ -107,7 +109,11 @@ def load_stimuli(
     definition_path = definition_path or current_app.config.get("DEFINITION") or DEFAULT_DEFINITION
     definition, raw_definition = load_definition(definition_path)
     data = validate_manifest(manifest_path, definition)
+    checks, problems = read_checks(manifest_path.parent, definition)
+    if problems:
+        raise ManifestError("\n".join(problems))
     manifest_sha = sha256_file(manifest_path)
+    checks_sha = sha256_file(manifest_path.parent / CHECKS_NAME)
     definition_sha = sha256_json(raw_definition)
     with write_transaction() as session:
         existing = session.scalars(select(Study).where(Study.study_id == data["study_id"])).one_or_none()
@@ -119,6 +125,12 @@ def load_stimuli(
                     f"manifest (sha256 {existing.manifest_sha256[:12]}..., this one {manifest_sha[:12]}...); "
                     "a study's stimuli "
                     "never change under collected answers: give the new set its own study_id"
+                )
+            if existing.checks_sha256 != checks_sha:
+                raise ManifestError(
+                    f"{manifest_path.parent / CHECKS_NAME}: study {data['study_id']!r} was loaded with other "
+                    "spoken checks; the checks never change under collected answers: give the new set its "
+                    "own study_id"
                 )
             if existing.definition_sha256 != definition_sha:
                 raise ManifestError(
@@ -152,6 +164,8 @@ def load_stimuli(
             definition_sha256=definition_sha,
             stimuli_dir=str(manifest_path.parent),
             fps=float(data["fps"]),
+            checks=checks,
+            checks_sha256=checks_sha,
             is_active=True,
         )
         session.add(study)
@@ -185,6 +199,8 @@ def load_stimuli(
             )
     n = len(data["utterances"])
     n_conditions = len(definition.conditions)
+    n_clips = len(checks["clips"])
     return (
-        f"loaded study {data['study_id']!r}: {n} utterances x {n_conditions} conditions, all sha256 verified"
+        f"loaded study {data['study_id']!r}: {n} utterances x {n_conditions} conditions and {n_clips} spoken "
+        "check clips, all sha256 verified"
     )

@@ -1,48 +1,35 @@
-"""The files the participant pages load: stimulus audio and motion behind opaque per-trial tokens, the sound
-check's beeps made on the fly, and three.js from the npm install. View functions, registered on the
-participant blueprint by study/participant.py (endpoints participant.media, .sound_check_audio and
-.vendor_three).
+"""The files the participant pages load: stimulus audio and motion behind opaque per-trial tokens (an in-trial
+check's spoken instruction for its page), the sound check's spoken number made on the fly (study/checks.py),
+the page's own scripts and styles (static/) and three.js from the npm install, both under versioned URLs.
+View functions: participant.media, .sound_check_audio and .vendor_three are registered by
+study/participant.py, the `static` endpoint by study/__init__.py.
 """
 
 from __future__ import annotations
 
-import io
+import hashlib
+import json
 import re
-import wave
 from pathlib import Path
 
-import numpy as np
-from flask import Response, abort, current_app, send_file
+from flask import Response, abort, current_app, send_file, send_from_directory, url_for
 from sqlalchemy import select
 from werkzeug.security import safe_join
 
+from study.checks import number_wav
 from study.context import visit
 from study.models import Trial, TrialSlot
 
-BEEP_SR = 16000
-BEEP_S, GAP_S, BEEP_HZ = 0.18, 0.42, 660.0
-BEEP_RAMP_S = 0.01  # soft edges, so that the tones do not click
 MEDIA_TOKEN_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
 STIMULUS_MAX_AGE_S = 3600
-VENDOR_MAX_AGE_S = 86400
-
-
-def beeps_wav(n_beeps: int) -> bytes:
-    """`n_beeps` short tones as 16-bit mono PCM WAV, with soft edges so they do not click."""
-    beep_n, gap_n = round(BEEP_S * BEEP_SR), round(GAP_S * BEEP_SR)
-    t_s = np.arange(beep_n) / BEEP_SR
-    ramp = np.minimum(1.0, np.minimum(t_s, BEEP_S - t_s) / BEEP_RAMP_S)
-    beep = 0.5 * ramp * np.sin(2 * np.pi * BEEP_HZ * t_s)
-    period = np.concatenate([beep, np.zeros(gap_n)])
-    signal = np.concatenate([np.zeros(gap_n), np.tile(period, n_beeps)])
-    pcm = (signal * 32767).astype("<i2")
-    buf = io.BytesIO()
-    with wave.open(buf, "wb") as w:
-        w.setnchannels(1)
-        w.setsampwidth(2)
-        w.setframerate(BEEP_SR)
-        w.writeframes(pcm.tobytes())
-    return buf.getvalue()
+# A versioned URL names one content for good (a deploy changes the version), so the browser may keep it a
+# year and never revalidate; an unversioned or outdated URL gets the current file, revalidated each time.
+IMMUTABLE_CACHE = "public, max-age=31536000, immutable"
+REVALIDATE_CACHE = "no-cache"
+# three.js minified by `npm ci` (package.json's postinstall: esbuild bundles build/three.module.js with the
+# core it imports into one file); three 0.186 stopped shipping a minified build
+THREE_MINIFIED_DIR = Path(".cache") / "gesturelab"
+THREE_MINIFIED_MODULE = "build/three.module.min.js"
 
 
 def send_stimulus(folder: Path, rel_path: str, mimetype: str) -> Response:
@@ -52,15 +39,21 @@ def send_stimulus(folder: Path, rel_path: str, mimetype: str) -> Response:
         current_app.logger.error("stimulus file %s is missing under %s", rel_path, folder)
         abort(404)
     response = Response(Path(path).read_bytes(), mimetype=mimetype)
-    response.headers["Cache-Control"] = f"private, max-age={STIMULUS_MAX_AGE_S}"
+    # no-transform: sent as stored, never compressed (by the app or a proxy): compressed sizes differ by
+    # condition (a predicted BVH compresses worse than its original), which would let a page tell them apart
+    response.headers["Cache-Control"] = f"private, max-age={STIMULUS_MAX_AGE_S}, no-transform"
     return response
 
 
 def sound_check_audio():
-    """GET /p/sound-check.wav: the participant's current sound-check clip."""
+    """GET /p/sound-check.wav: the participant's current sound-check number, spoken in their language (the
+    URL and the page never carry the number itself)."""
     v = visit(live=False)
-    response = Response(beeps_wav(v.participant.sound_check_beeps), mimetype="audio/wav")
-    response.headers["Cache-Control"] = "no-store"
+    wav = number_wav(
+        v.study.stimuli_dir, v.study.checks, v.participant.language, v.participant.sound_check_number
+    )
+    response = Response(wav, mimetype="audio/wav")
+    response.headers["Cache-Control"] = "no-store, no-transform"
     return response
 
 
@@ -81,15 +74,75 @@ def media(token: str):
     ).one_or_none()
     if trial_row is None:
         abort(404)
+    if trial_row.check_id is not None:
+        check = v.study.definition.check(trial_row.check_id)
+        clip = v.study.checks.clip(check.clip, v.participant.language)
+        return send_stimulus(v.study.stimuli_dir, clip.path, "audio/wav")
     return send_stimulus(v.study.stimuli_dir, trial_row.utterance.audio_path, "audio/wav")
 
 
+def tree_version(root: Path) -> str:
+    """A short digest of every file under `root` (relative names and bytes): the version in its URLs."""
+    digest = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*") if p.is_file()):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+        digest.update(hashlib.sha256(path.read_bytes()).digest())
+    return digest.hexdigest()[:16]
+
+
+def _cache_for(response: Response, version: str, current: str) -> Response:
+    """Immutable for the current version; revalidated for any other URL and while debugging (files change)."""
+    immutable = version == current and not current_app.debug
+    response.headers["Cache-Control"] = IMMUTABLE_CACHE if immutable else REVALIDATE_CACHE
+    return response
+
+
+def static_file(version: str, filename: str):
+    """GET /static/<version>/<path>: a file of static/ (study.css, the player's modules). Relative imports
+    between the player's modules keep the version, so one deploy changes every URL at once."""
+    response = send_from_directory(current_app.config["STATIC_DIR"], filename)
+    return _cache_for(response, version, current_app.config["STATIC_VERSION"])
+
+
+def three_build(vendor_dir: str | Path) -> tuple[str, str]:
+    """(installed three.js version, the module the page imports): the minified build `npm ci` made, else the
+    unminified one; the version is "missing" without node_modules/three (every vendor URL then 404s)."""
+    package = Path(vendor_dir) / "three" / "package.json"
+    if not package.is_file():
+        return "missing", "build/three.module.js"
+    version = str(json.loads(package.read_text())["version"])
+    if three_minified_path(vendor_dir, version).is_file():
+        return version, THREE_MINIFIED_MODULE
+    return version, "build/three.module.js"
+
+
+def three_minified_path(vendor_dir: str | Path, version: str) -> Path:
+    """Where `npm ci` leaves the minified three.js of `version` (package.json, scripts.build:three)."""
+    return Path(vendor_dir) / THREE_MINIFIED_DIR / f"three-{version}" / THREE_MINIFIED_MODULE
+
+
+def vendor_urls() -> dict[str, str]:
+    """The page's import map: three.js and its addons under URLs versioned with the installed three."""
+    version, module = current_app.config["THREE_VERSION"], current_app.config["THREE_MODULE"]
+    return {
+        "three": url_for("participant.vendor_three", filename=f"{version}/{module}"),
+        "three/addons/": url_for("participant.vendor_three", filename=f"{version}/examples/jsm/"),
+    }
+
+
 def vendor_three(filename: str):
-    """GET /vendor/three/<path>: three.js from the npm install (node_modules/three), joined safely; 404
-    outside it."""
-    root = Path(current_app.config["VENDOR_DIR"]) / "three"
-    path = safe_join(str(root), filename)
+    """GET /vendor/three/<version>/<path>: three.js from the npm install (node_modules/three, and its minified
+    build), joined safely; 404 outside it. A path without the installed version is served too, revalidated."""
+    vendor_dir = Path(current_app.config["VENDOR_DIR"])
+    current = current_app.config["THREE_VERSION"]
+    version, _, rest = filename.partition("/")
+    if version != current:
+        version, rest = "", filename
+    if rest == THREE_MINIFIED_MODULE:
+        path = three_minified_path(vendor_dir, current)
+    else:
+        path = safe_join(str(vendor_dir / "three"), rest)
     if path is None or not Path(path).is_file():
         abort(404)
-    mimetype = "text/javascript" if filename.endswith(".js") else None
-    return send_file(path, mimetype=mimetype, max_age=VENDOR_MAX_AGE_S)
+    mimetype = "text/javascript" if rest.endswith(".js") else None
+    return _cache_for(send_file(path, mimetype=mimetype), version, current)

@@ -1,7 +1,8 @@
 """The study database: SQLAlchemy 2.0 typed models, the rules that keep answers sound written as constraints.
 
-Loaded stimuli (studies, utterances, stimuli), participants with their list and realised trials, the answers,
-attention-check answers, playback events, and the researcher's credential. The export view over them is in
+Loaded stimuli (studies with their spoken checks, utterances, stimuli), participants with their list and
+realised trials (rating trials and in-trial attention checks), the answers, attention-check results, playback
+events, and the researcher's credential. The export view over them is in
 study/schema.py; the bounds of the constraints come from their one definition (the scale, the event types).
 """
 
@@ -33,6 +34,10 @@ def _one_of(column: str, values: tuple[str, ...]) -> str:
 
 
 POSITION_CHECK = _one_of("position", POSITIONS)
+# active: taking part; completed: every page answered; expired: the reservation ran out; screened_out: ended
+# early by the sound check or an exclusion rule (shown the screened-out code, never the completion code)
+PARTICIPANT_STATUSES = ("active", "completed", "expired", "screened_out")
+CHECK_KINDS = ("page", "trial")
 SCALE_CHECK = f"BETWEEN {SCALE_MIN} AND {SCALE_MAX}"
 
 
@@ -62,6 +67,8 @@ class Study(Base):
     definition_sha256: Mapped[str] = mapped_column(String(64))
     stimuli_dir: Mapped[str] = mapped_column(Text)
     fps: Mapped[float] = mapped_column(Float)
+    checks: Mapped[dict | None] = mapped_column(JSON)  # checks.json of the folder, when it has one
+    checks_sha256: Mapped[str | None] = mapped_column(String(64))
     is_active: Mapped[bool] = mapped_column(Boolean, default=True)
     loaded_at: Mapped[datetime] = mapped_column(default=utcnow)
 
@@ -115,7 +122,7 @@ class Participant(Base):
     __tablename__ = "participants"
     __table_args__ = (
         UniqueConstraint("study_pk", "recruitment_id"),
-        CheckConstraint("status IN ('active', 'completed', 'expired')", name="participant_status"),
+        CheckConstraint(_one_of("status", PARTICIPANT_STATUSES), name="participant_status"),
         CheckConstraint("list_id >= 0", name="participant_list"),
         Index("ix_participants_alloc", "study_pk", "list_id", "status"),
     )
@@ -134,12 +141,18 @@ class Participant(Base):
     started_at: Mapped[datetime] = mapped_column(default=utcnow)
     reserved_until: Mapped[datetime]
     completed_at: Mapped[datetime | None]
+    screened_out_at: Mapped[datetime | None]
     screen_width_px: Mapped[int | None]
     screen_height_px: Mapped[int | None]
     user_agent: Mapped[str | None] = mapped_column(Text)
-    sound_check_beeps: Mapped[int]
+    # the spoken number the sound check asks for: drawn on the server, sent to the page only as audio
+    sound_check_number: Mapped[str] = mapped_column(String(16))
     sound_check_passed_at: Mapped[datetime | None]
     sound_check_attempts: Mapped[int] = mapped_column(default=0)
+    # [{"answer": "407", "correct": false}, ...]: each attempt, so a repeated form answers as the first did
+    sound_check_log: Mapped[list] = mapped_column(JSON, default=list)
+    # the entry page's one-time form id: a repeated consent resumes the participant it started
+    consent_nonce: Mapped[str | None] = mapped_column(String(64), unique=True)
     failed_attention_checks: Mapped[int] = mapped_column(default=0)
     excluded: Mapped[bool] = mapped_column(default=False)
     exclusion_reason: Mapped[str | None] = mapped_column(Text)
@@ -148,7 +161,11 @@ class Participant(Base):
 
 
 class Trial(Base):
-    """One page of the realised order: an utterance, its three slots; answered when `submitted_at` is set."""
+    """One page of the realised order: an utterance, its three slots; answered when `submitted_at` is set.
+
+    A rating trial has `check_id` NULL and trial_index 0..n_trials-1; an in-trial attention check (its audio
+    the check's spoken instruction, its answers scored, never exported as ratings) has the check's id and
+    trial_index n_trials + k."""
 
     __tablename__ = "trials"
     __table_args__ = (
@@ -163,6 +180,7 @@ class Trial(Base):
     audio_token: Mapped[str] = mapped_column(String(64), unique=True)
     submitted_at: Mapped[datetime | None]
     response_time_ms: Mapped[int | None]
+    check_id: Mapped[str | None] = mapped_column(String(32))
 
     participant: Mapped[Participant] = relationship(back_populates="trials")
     utterance: Mapped[Utterance] = relationship()
@@ -208,18 +226,24 @@ class Rating(Base):
 
 
 class AttentionResponse(Base):
-    """An instructed-answer check's answer; kept apart so the export stays 135 rows a participant."""
+    """An attention check's result; kept apart so the ratings export stays 135 rows a participant. A page
+    check stores its one `answer`; an in-trial check links its trial (whose 9 answers are that trial's
+    ratings rows) and the largest distance of those answers from the expected one."""
 
     __tablename__ = "attention_responses"
     __table_args__ = (
         UniqueConstraint("participant_pk", "check_id"),
-        CheckConstraint(f"answer {SCALE_CHECK}", name="attention_answer_range"),
+        CheckConstraint(f"answer IS NULL OR answer {SCALE_CHECK}", name="attention_answer_range"),
+        CheckConstraint(_one_of("kind", CHECK_KINDS), name="attention_kind"),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     participant_pk: Mapped[int] = mapped_column(ForeignKey("participants.id"))
     check_id: Mapped[str] = mapped_column(String(32))
-    answer: Mapped[int]
+    kind: Mapped[str] = mapped_column(String(8), default="page")
+    answer: Mapped[int | None]
+    trial_pk: Mapped[int | None] = mapped_column(ForeignKey("trials.id"))
+    max_deviation: Mapped[int | None]
     expected: Mapped[int]
     passed: Mapped[bool]
     submitted_at: Mapped[datetime] = mapped_column(default=utcnow)

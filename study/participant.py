@@ -1,37 +1,55 @@
 """The participant's routes (blueprint "participant"): entry and consent, instructions with the sound check,
-the trials and their events, attention checks, the end page, and the media of study/media.py. Every step is
-derived from the database (study/flow.py), never from the page.
+the trial pages (rating trials and in-trial checks) and their events, instructed-answer pages, the end page,
+and the media of study/media.py. Every step is derived from the database (study/flow.py), never from the page.
 
 The session cookie holds only the participant's public id; a reload, a second tab or a lost connection resumes
-at the first unanswered step.
+at the first unanswered step. Every form answers a repeat of the same submission as it answered the first and
+refuses a different second answer (409) with a message that tells the participant to reload.
 """
 
 from __future__ import annotations
 
-import math
+import re
+import secrets
 
-from flask import Blueprint, Response, abort, g, jsonify, redirect, render_template, request, url_for
+from flask import (
+    Blueprint,
+    Response,
+    abort,
+    current_app,
+    g,
+    jsonify,
+    redirect,
+    render_template,
+    request,
+    url_for,
+)
 from flask import session as cookie
 from flask_wtf.csrf import CSRFError, validate_csrf
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 
 from study import media
 from study.active import ActiveStudy
 from study.allocation import AllocationError, start_participant
+from study.clock import server_now
 from study.context import json_body, running_study, session_participant, step_url, visit
 from study.db import get_session, write_transaction
 from study.errors import ParticipantError
 from study.flow import (
     answer_sound_check,
+    following_trial_index,
     load_trial,
     next_step,
+    normalise_number,
+    page_number,
     require_live,
     save_attention_check,
     save_trial,
 )
 from study.i18n import choose_language, t
-from study.models import Event, Participant
+from study.models import Event, Participant, Utterance
+from study.outcomes import outcome_for
 from study.payload import recruitment_params, validate_answers, validate_events
 from study.trial_page import render_trial, trial_config
 
@@ -40,24 +58,38 @@ bp.add_url_rule("/p/sound-check.wav", view_func=media.sound_check_audio, methods
 bp.add_url_rule("/m/<token>", view_func=media.media, methods=["GET"])
 bp.add_url_rule("/vendor/three/<path:filename>", view_func=media.vendor_three, methods=["GET"])
 
-MINUTES_PER_TRIAL = 1.2
+CONSENT_ID_RE = re.compile(r"[A-Za-z0-9_-]{16,64}")
 
 # ---------------------------------------------------------------- entry and consent
+
+
+def announced_minutes(study: ActiveStudy, lang: str) -> int:
+    """The study's length as the welcome page announces it: every clip once (the utterances, the in-trial
+    checks' instructions in `lang`) plus the definition's overhead per page and per study."""
+    d = study.definition
+    speech_s = get_session().scalar(
+        select(func.coalesce(func.sum(Utterance.duration_s), 0.0)).where(Utterance.study_pk == study.pk)
+    )
+    checks_s = sum(study.checks.clip(c.clip, lang).duration_s for c in d.trial_checks)
+    return d.timing.minutes(float(speech_s) + checks_s, d.n_pages)
 
 
 def _render_entry(
     study: ActiveStudy, params: dict[str, str | None], *, error: str | None = None, status: int = 200
 ):
     d = study.definition
+    lang = g.lang
     return (
         render_template(
             "welcome.html",
-            title=d.title[g.lang],
-            n_trials=d.n_trials,
-            minutes=max(1, math.ceil(d.n_trials * MINUTES_PER_TRIAL + 3)),
+            title=d.title[lang],
+            welcome=d.texts.welcome_text(lang, n_pages=d.n_pages, minutes=announced_minutes(study, lang)),
+            consent={part: texts[lang] for part, texts in d.texts.consent.items()},
             min_width=d.min_screen_width_px,
             min_height=d.min_screen_height_px,
             params=params,
+            # one id per rendered form: a repeated POST of it resumes the participant it started
+            consent_id=request.form.get("consent_id") or secrets.token_urlsafe(18),
             error=error,
         ),
         status,
@@ -83,6 +115,32 @@ def _returning_participant(study: ActiveStudy, params: dict[str, str | None]) ->
         if existing.recruitment_session_id != params["SESSION_ID"]:
             raise ParticipantError(409, "already_done", "this recruitment id took part in another session")
     return existing
+
+
+def _started_by_form(study: ActiveStudy, consent_id: str | None) -> Participant | None:
+    if consent_id is None:
+        return None
+    return (
+        get_session()
+        .scalars(
+            select(Participant).where(
+                Participant.study_pk == study.pk, Participant.consent_nonce == consent_id
+            )
+        )
+        .one_or_none()
+    )
+
+
+def _same_params(participant: Participant, params: dict[str, str | None]) -> bool:
+    return (
+        participant.recruitment_id,
+        participant.recruitment_study_id,
+        participant.recruitment_session_id,
+    ) == (
+        params["PROLIFIC_PID"],
+        params["STUDY_ID"],
+        params["SESSION_ID"],
+    )
 
 
 def _resume_as(public_id: str):
@@ -127,6 +185,9 @@ def consent():
     study = _entry_study()
     d = study.definition
     params = recruitment_params(request.form)
+    consent_id = request.form.get("consent_id") or None
+    if consent_id is not None and not CONSENT_ID_RE.fullmatch(consent_id):
+        raise ParticipantError(400, "bad_request", "consent_id: not an id this app hands out")
     if request.form.get("consent") != "yes":
         return _render_entry(study, params, error=t("consent_required"), status=400)
     try:
@@ -143,7 +204,13 @@ def consent():
             min_height=d.min_screen_height_px,
         )
         return _render_entry(study, params, error=message, status=400)
-    # a retried POST whose first answer was lost, or a second tab consenting: resume, never a second start
+    # the same form again (its first answer lost): resume the participant it started, never a second start
+    started = _started_by_form(study, consent_id)
+    if started is not None:
+        if not _same_params(started, params):
+            return _render_entry(study, params, error=t("answer_changed"), status=409)
+        return _resume_as(started.public_id)
+    # a second tab or device consenting with the same recruitment ids: resume
     existing = _returning_participant(study, params)
     if existing is not None:
         return _resume_as(existing.public_id)
@@ -157,13 +224,15 @@ def consent():
             screen_width_px=width,
             screen_height_px=height,
             user_agent=request.user_agent.string,
+            consent_nonce=consent_id,
+            now=server_now(),
         )
     except AllocationError as exc:
         raise ParticipantError(409, exc.code, str(exc)) from None
     except IntegrityError:
-        # the unique (study, recruitment id) key caught a second tab starting at the same instant
+        # a unique key (study and recruitment id, or the form's id) caught a twin request at the same instant
         get_session().rollback()
-        existing = _returning_participant(study, params)
+        existing = _started_by_form(study, consent_id) or _returning_participant(study, params)
         if existing is None:
             raise
         return _resume_as(existing.public_id)
@@ -179,28 +248,65 @@ def resume():
 # ---------------------------------------------------------------- instructions and sound check
 
 
-def _render_instructions(*, error: str | None = None, status: int = 200):
-    return render_template("instructions.html", error=error), status
+def _render_instructions(study: ActiveStudy, attempt: int, *, error: str | None = None, status: int = 200):
+    """The instructions and the sound check's form; `attempt` is the number of attempts made (the form's
+    attempt number, which makes a repeated form recognisable)."""
+    d = study.definition
+    return (
+        render_template(
+            "instructions.html",
+            instructions=d.texts.instructions[g.lang],
+            n_digits=d.sound_check.n_digits,
+            max_attempts=d.sound_check.max_attempts,
+            attempt=attempt,
+            error=error,
+            reload=status == 409,
+        ),
+        status,
+    )
 
 
 @bp.get("/p/instructions")
 def instructions():
     v = visit()
-    if v.participant.sound_check_passed_at is not None:
-        return redirect(step_url(next_step(v.session, v.participant, v.study.definition)))
-    return _render_instructions()
+    step = next_step(v.session, v.participant, v.study.definition)
+    if step.kind != "instructions":
+        return redirect(step_url(step))
+    return _render_instructions(v.study, len(v.participant.sound_check_log or []))
 
 
 @bp.post("/p/instructions")
 def instructions_submit():
+    """One sound-check attempt; the form's `attempt` makes a repeated form answer as its first did."""
     study = running_study()
+    d = study.definition
+    attempt = request.form.get("attempt", "")
+    if not attempt.isdecimal() or len(attempt) > 3:
+        raise ParticipantError(400, "bad_request", f"attempt: must be a small whole number, got {attempt!r}")
+    answer = request.form.get("number", "")
+    number = normalise_number(answer)
+    if not number.isdecimal() or not number.isascii() or len(number) != d.sound_check.n_digits:
+        made = len(session_participant(get_session(), study).sound_check_log or [])  # and the page's language
+        message = t("sound_digits_required", n_digits=d.sound_check.n_digits)
+        return _render_instructions(study, made, error=message, status=400)
+    # what the page shows next is read inside the transaction: an older session may still see the old row
     with write_transaction() as session:
         v = visit(session, study=study, for_update=True)
-        passed = answer_sound_check(v.participant, request.form.get("beeps", ""), v.now)
-        target = step_url(next_step(session, v.participant, v.study.definition))
-    if not passed:
-        return _render_instructions(error=t("sound_wrong"), status=400)
-    return redirect(target)
+        made = len(v.participant.sound_check_log or [])
+        try:
+            outcome = answer_sound_check(v.participant, d, answer, int(attempt), v.now)
+        except ParticipantError as exc:
+            if exc.key != "answer_changed":
+                raise
+            outcome = "answer_changed"  # nothing was changed: the transaction commits nothing
+        target = step_url(next_step(session, v.participant, d))
+        made_now = len(v.participant.sound_check_log or [])
+    if outcome == "answer_changed":
+        return _render_instructions(study, made, error=t("answer_changed"), status=409)
+    if outcome != "wrong":
+        return redirect(target)
+    left = d.sound_check.max_attempts - made_now
+    return _render_instructions(study, made_now, error=t("sound_wrong", left=left), status=400)
 
 
 # ---------------------------------------------------------------- trials
@@ -214,17 +320,17 @@ def trial(trial_index: int):
     if step.kind != "trial" or step.trial_index != trial_index:
         return redirect(step_url(step))
     current = load_trial(v.session, v.participant, trial_index)
-    following = None
-    if trial_index + 1 < d.n_trials and not d.checks_after(trial_index + 1):
-        following = load_trial(v.session, v.participant, trial_index + 1)
+    after = following_trial_index(d, step)
+    following = load_trial(v.session, v.participant, after) if after is not None else None
     config = trial_config(v.study, current, following)
-    heading = t("trial_heading", n=trial_index + 1, total=d.n_trials)
+    heading = t("trial_heading", n=page_number(v.session, v.participant, d), total=d.n_pages)
     return render_trial(v.study, config, heading=heading)
 
 
 @bp.post("/p/trial/<int:trial_index>")
 def trial_submit(trial_index: int):
-    """Store a trial's answers in one transaction; an identical resubmission changes nothing."""
+    """Store a trial page's answers in one transaction, once the server saw its clip played to the end; an
+    identical resubmission changes nothing."""
     study = running_study()
     d = study.definition
     answers, response_time_ms = validate_answers(
@@ -232,14 +338,18 @@ def trial_submit(trial_index: int):
     )
     with write_transaction() as session:
         v = visit(session, study=study, for_update=True)
-        status, step = save_trial(session, v.participant, d, trial_index, answers, response_time_ms, v.now)
+        status, step = save_trial(
+            session, v.participant, study, trial_index, answers, response_time_ms, v.now
+        )
         next_url = step_url(step)
     return jsonify({"status": status, "next_url": next_url})
 
 
 @bp.post("/p/trial/<int:trial_index>/events")
 def trial_events(trial_index: int):
-    """Log playback events; the CSRF token comes as X-CSRFToken or, from sendBeacon, as a body field."""
+    """Log playback events with the server's receive time, for the current trial page or one already answered
+    (a beacon sent as the page is left); the CSRF token comes as X-CSRFToken or, from sendBeacon, as a body
+    field."""
     body = json_body(force=True)
     token = request.headers.get("X-CSRFToken") or (body.get("csrf_token") if isinstance(body, dict) else None)
     try:
@@ -253,17 +363,22 @@ def trial_events(trial_index: int):
         current = load_trial(session, v.participant, trial_index)
         if current is None:
             raise ParticipantError(404, "not_found", f"trial {trial_index} does not exist")
+        if current.submitted_at is None:
+            # a later trial's events logged in advance would let its answers through without listening then
+            step = next_step(session, v.participant, study.definition)
+            if step.kind != "trial" or step.trial_index != trial_index:
+                raise ParticipantError(409, "out_of_order", f"trial {trial_index} is not the current page")
         for e in events:
             session.add(Event(trial_pk=current.id, received_at=v.now, **e))
     return Response(status=204)
 
 
-# ---------------------------------------------------------------- attention checks and the end
+# ---------------------------------------------------------------- instructed-answer pages and the end
 
 
 def _render_check(study: ActiveStudy, check_id: str, *, error: str | None = None, status: int = 200):
     d = study.definition
-    check = next(c for c in d.attention_checks if c.id == check_id)
+    check = d.check(check_id)
     return (
         render_template(
             "check.html",
@@ -271,6 +386,7 @@ def _render_check(study: ActiveStudy, check_id: str, *, error: str | None = None
             text=check.text[g.lang],
             scale=list(enumerate(d.scale[g.lang], start=d.scale_min)),
             error=error,
+            reload=status == 409,
         ),
         status,
     )
@@ -289,23 +405,33 @@ def attention_check(check_id: str):
 def attention_check_submit(check_id: str):
     study = running_study()
     d = study.definition
+    check = d.check(check_id)
+    if check is None or check.kind != "page":
+        abort(404)
     answer = request.form.get("answer", "")
-    if not answer.isdigit() or not d.scale_min <= int(answer) <= d.scale_max:
+    if not answer.isdecimal() or not d.scale_min <= int(answer) <= d.scale_max:
         session_participant(get_session(), study)  # sets the language of the page
-        if not any(c.id == check_id for c in d.attention_checks):
-            abort(404)
         return _render_check(study, check_id, error=t("attention_required"), status=400)
-    with write_transaction() as session:
-        v = visit(session, study=study, for_update=True)
-        target = step_url(save_attention_check(session, v.participant, d, check_id, int(answer), v.now))
+    try:
+        with write_transaction() as session:
+            v = visit(session, study=study, for_update=True)
+            target = step_url(save_attention_check(session, v.participant, d, check_id, int(answer), v.now))
+    except ParticipantError as exc:
+        if exc.key != "answer_changed":
+            raise
+        return _render_check(study, check_id, error=t("answer_changed"), status=409)
     return redirect(target)
 
 
 @bp.get("/p/end")
 def end():
+    """The end page, only once the participation is over: the completion code and redirect for a completed
+    participant, the screened-out ones for a participant a check ended early (study/outcomes.py)."""
     v = visit(live=False)
     d = v.study.definition
-    if v.participant.status != "completed":
+    outcome = outcome_for(v.participant, current_app.config)
+    if outcome is None:
         require_live(v.participant, v.now)
         return redirect(step_url(next_step(v.session, v.participant, d)))
-    return render_template("end.html", code=d.completion_code, redirect_url=d.completion_url())
+    text = d.texts.end if outcome.kind == "completed" else d.texts.end_screened_out
+    return render_template("end.html", text=text[g.lang], outcome=outcome)

@@ -13,6 +13,10 @@ from study.errors import ParticipantError
 
 EVENT_TYPES = ("play", "pause", "ended", "replay", "visibility_hidden", "visibility_visible", "load_error")
 MAX_EVENTS_PER_BATCH = 200
+# response_time_ms runs from the end of the first complete playback to the submission: in under a tenth of a
+# second nobody has answered nine questions (0 is a page that did not measure), and a day is no time of one
+# page; the server also refuses a time longer than its own clock allows (study/listening.py)
+MIN_RESPONSE_TIME_MS = 100
 MAX_RESPONSE_TIME_MS = 24 * 3600 * 1000
 RECRUITMENT_PARAMS = ("PROLIFIC_PID", "STUDY_ID", "SESSION_ID")
 MAX_PARAM_LENGTH = 200
@@ -66,9 +70,10 @@ def validate_answers(
                 )
             clean[position][q] = value
     rt = body.get("response_time_ms")
-    if not _is_number(rt) or not 0 <= rt <= MAX_RESPONSE_TIME_MS:
+    if not _is_number(rt) or not MIN_RESPONSE_TIME_MS <= rt <= MAX_RESPONSE_TIME_MS:
         raise _bad(
-            f"response_time_ms: must be a number of milliseconds in 0..{MAX_RESPONSE_TIME_MS}, got {rt!r}"
+            "response_time_ms: must be a number of milliseconds in "
+            f"{MIN_RESPONSE_TIME_MS}..{MAX_RESPONSE_TIME_MS}, got {rt!r}"
         )
     return clean, round(rt)
 

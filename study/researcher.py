@@ -1,5 +1,7 @@
-"""The researcher's side, behind HTTP Basic authentication: progress per list, completions, exclusions, a
-preview of any trial (any utterance in any arrangement, conditions labelled) and the ratings export download.
+"""The researcher's side, behind the researcher login (study/auth.py): progress per list, every participant
+with their recruitment ids and outcome, a preview of any trial (any utterance in any arrangement, conditions
+labelled), and the downloads: the ratings export, the trials file, the recruitment file and Prolific's
+decision files.
 """
 
 from __future__ import annotations
@@ -12,14 +14,23 @@ from sqlalchemy import func, select
 
 from study.active import ActiveStudy, active_study
 from study.auth import researcher_required
+from study.clock import server_now
 from study.context import json_body
 from study.db import get_session
 from study.definition import SUPPORTED_LANGUAGES
 from study.design import ARRANGEMENTS, POSITIONS
-from study.export import export_rows, write_csv
+from study.export import export_rows, trials_csv, trials_rows, write_csv
 from study.media import send_stimulus
-from study.models import AttentionResponse, Participant, Stimulus, Trial, Utterance, as_utc, utcnow
+from study.models import AttentionResponse, Participant, Stimulus, Utterance, utcnow
 from study.payload import validate_answers
+from study.recruitment import (
+    DECISIONS,
+    STATUSES,
+    approve_request,
+    decision_text,
+    recruitment_csv,
+    recruitment_rows,
+)
 from study.trial_page import page_config, render_trial
 
 bp = Blueprint("researcher", __name__, url_prefix="/researcher")
@@ -40,44 +51,14 @@ def _study_or_404() -> ActiveStudy:
 
 
 def progress(study: ActiveStudy, now: datetime) -> dict:
-    """Per list: completed, live reservations, expired; and the participants with their state."""
-    session = get_session()
+    """Per list, participants by outcome (study/recruitment.py's statuses); and every participant with their
+    recruitment ids, outcome and why."""
     d = study.definition
-    lists = [
-        {"list_id": p, "completed": 0, "in_progress": 0, "expired": 0, "excluded": 0}
-        for p in range(d.n_lists)
-    ]
-    answered = dict(
-        session.execute(
-            select(Trial.participant_pk, func.count())
-            .join(Participant)
-            .where(Participant.study_pk == study.pk, Trial.submitted_at.is_not(None))
-            .group_by(Trial.participant_pk)
-        ).all()
-    )
-    people = []
-    for p in session.scalars(
-        select(Participant).where(Participant.study_pk == study.pk).order_by(Participant.started_at)
-    ):
-        state = p.status
-        if state == "active" and as_utc(p.reserved_until) <= now:
-            state = "expired"
-        key = {"completed": "completed", "active": "in_progress", "expired": "expired"}[state]
-        if 0 <= p.list_id < d.n_lists:
-            lists[p.list_id][key] += 1
-            lists[p.list_id]["excluded"] += int(p.excluded)
-        people.append(
-            {
-                "participant_id": p.public_id,
-                "list_id": p.list_id,
-                "state": state,
-                "trials_done": answered.get(p.id, 0),
-                "started_at": as_utc(p.started_at).isoformat(timespec="seconds"),
-                "excluded": p.excluded or state != "completed",
-                "exclusion_reason": p.exclusion_reason or ("" if state == "completed" else "not completed"),
-                "failed_attention_checks": p.failed_attention_checks,
-            }
-        )
+    lists = [{"list_id": p, **dict.fromkeys(STATUSES, 0)} for p in range(d.n_lists)]
+    people = recruitment_rows(get_session(), study, now)
+    for person in people:
+        if 0 <= person["list_id"] < d.n_lists:
+            lists[person["list_id"]][person["status"]] += 1
     return {
         "study_id": study.study_id,
         "design": d.design,
@@ -85,14 +66,15 @@ def progress(study: ActiveStudy, now: datetime) -> dict:
         "lists": lists,
         "participants": people,
         "n_completed": sum(x["completed"] for x in lists),
-        "n_excluded": sum(1 for x in people if x["excluded"] and x["state"] == "completed"),
+        "n_excluded": sum(x["excluded"] for x in lists),
+        "n_screened_out": sum(x["screened_out"] for x in lists),
     }
 
 
 @bp.get("/")
 def dashboard():
     study = _study_or_404()
-    data = progress(study, utcnow())
+    data = progress(study, server_now())
     if request.accept_mimetypes.best == "application/json":
         return jsonify(data)
     session = get_session()
@@ -192,3 +174,51 @@ def export_download():
             "Cache-Control": "no-store",
         },
     )
+
+
+# ---------------------------------------------------------------- recruitment and trials downloads
+
+
+def _download(body: str, mimetype: str, name: str) -> Response:
+    return Response(
+        body,
+        mimetype=mimetype,
+        headers={"Content-Disposition": f'attachment; filename="{name}"', "Cache-Control": "no-store"},
+    )
+
+
+def _stamp(study: ActiveStudy) -> str:
+    return f"{study.study_id}-{utcnow().strftime('%Y%m%dT%H%M%SZ')}"
+
+
+@bp.get("/trials.csv")
+def trials_download():
+    """The trials file (docs/export.md): the playback behind every trial page."""
+    study = _study_or_404()
+    return _download(trials_csv(trials_rows(get_session(), study)), "text/csv", f"trials-{_stamp(study)}.csv")
+
+
+@bp.get("/recruitment.csv")
+def recruitment_download():
+    """The recruitment file (docs/export.md): recruitment ids and outcomes, kept apart from the ratings."""
+    study = _study_or_404()
+    rows = recruitment_rows(get_session(), study, server_now())
+    return _download(recruitment_csv(rows), "text/csv", f"recruitment-{_stamp(study)}.csv")
+
+
+@bp.get("/prolific/<decision>.txt")
+def prolific_decision(decision: str):
+    """The Prolific IDs of one decision (approve, screened_out), one per line."""
+    study = _study_or_404()
+    if decision not in DECISIONS:
+        abort(404)
+    rows = recruitment_rows(get_session(), study, server_now())
+    return _download(decision_text(rows, decision), "text/plain", f"prolific-{decision}-{_stamp(study)}.txt")
+
+
+@bp.get("/prolific/approve.json")
+def prolific_approve_request():
+    """The body of Prolific's bulk-approve API call: the completed participants' submission ids."""
+    study = _study_or_404()
+    rows = recruitment_rows(get_session(), study, server_now())
+    return _download(approve_request(rows), "application/json", f"prolific-approve-{_stamp(study)}.json")

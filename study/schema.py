@@ -12,7 +12,8 @@ from study.models import Base
 EXPORT_VIEW = "ratings_export"
 # Portable SQL (SQLite and PostgreSQL): the active study's answers, one row per rating, the columns of
 # contracts/export.schema.json. A participant who has not completed the study is excluded by rule 2 of
-# docs/study.md; rule 1 (attention checks) is stored on the row.
+# docs/study.md; rule 1 (attention checks) is stored on the row. The answers of an in-trial attention check's
+# page (t.check_id set) are not ratings and never exported.
 _EXPORT_SELECT = {
     "participant_id": "p.public_id",
     "list_id": "p.list_id",
@@ -37,7 +38,7 @@ JOIN studies st ON st.id = p.study_pk
 JOIN utterances u ON u.id = t.utterance_pk
 JOIN trial_slots ts ON ts.trial_pk = t.id AND ts.position = r.position
 JOIN stimuli s ON s.id = ts.stimulus_pk
-WHERE st.is_active
+WHERE st.is_active AND t.check_id IS NULL
 """
 )
 # the order of docs/export.md: participant, trial, position (left, centre, right), question

@@ -1,7 +1,7 @@
-"""What the study's tests and the load bench share: a small real stimulus folder (written with numpy and
-soundfile, independent of `generator`), the app config and app of the tests, a live server in a thread, a
-fresh PostgreSQL database, and reading the forms and trial config out of the pages. Imported by tests/study
-and bench/, never by the app.
+"""What the study's tests and the load bench share: a small real stimulus folder with its spoken-check clips
+(written with numpy and soundfile, independent of `generator`), the app config and app of the tests with an
+advanceable clock, a live server in a thread, a fresh PostgreSQL database, and reading the forms and trial
+config out of the pages. Imported by tests/study and bench/, never by the app.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from datetime import datetime, timedelta
+from html import unescape
 from pathlib import Path
 
 import numpy as np
@@ -22,12 +24,20 @@ from flask import Flask
 from sqlalchemy import create_engine
 from werkzeug.serving import make_server
 
-from contracts import DONOR_CONDITION, MANIFEST_NAME, SCHEMA_VERSION
+from contracts import (
+    CHECKS_NAME,
+    CHECKS_SCHEMA_VERSION,
+    DONOR_CONDITION,
+    MANIFEST_NAME,
+    SCHEMA_VERSION,
+    digit_id,
+)
 from study import create_app
 from study.db import init_db
-from study.definition import load_definition
+from study.definition import SCALE_MAX, SCALE_MIN, load_definition
 from study.files import sha256_file
 from study.manifest import load_stimuli
+from study.models import utcnow
 
 FIXTURE_FPS = 30.0
 FIXTURE_SR = 16000
@@ -49,6 +59,15 @@ SKELETON: tuple[tuple[str, int, tuple[float, float, float]], ...] = (
 ARM_JOINTS = (5, 6, 7, 8)  # gesture visibly: four times the amplitude of the other joints
 RESEARCHER = ("researcher", "fixture-only-password")
 TEST_SECRET_KEY = "test-secret-key"
+# the end page's codes of the test apps (deployment configuration: STUDY_COMPLETION_CODE, ...)
+COMPLETION_CODE = "TEST-COMPLETE-7Q2X"
+SCREENED_OUT_CODE = "TEST-SCREENED-4K9W"
+CHECK_LANGUAGES = ("ja", "en")
+CHECK_CLIP_S = (
+    2.5  # the fixture's instruction clips (a tone, not speech: the tests read the answer from the id)
+)
+DIGIT_CLIP_S = 0.4
+HIDDEN_RE = re.compile(r'<input type="hidden" name="([^"]+)" value="([^"]*)">')
 PG_ADMIN_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
 CSRF_RE = re.compile(r'name="csrf_token"[^>]*value="([^"]+)"')
 CONFIG_RE = re.compile(r'<script id="trial-config" type="application/json">(.*?)</script>', re.S)
@@ -123,9 +142,54 @@ def _write_audio(path: Path, n_samples: int, *, seed: int) -> None:
     sf.write(path, signal.astype(np.float32), FIXTURE_SR, subtype="PCM_16")
 
 
+def _tone_wav(path: Path, duration_s: float, freq_hz: float) -> dict:
+    """A soft tone as 16-bit mono PCM WAV; its checks.json fields."""
+    n = round(duration_s * FIXTURE_SR)
+    t_s = np.arange(n) / FIXTURE_SR
+    ramp = np.minimum(1.0, np.minimum(t_s, duration_s - t_s) / 0.02)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    sf.write(
+        path,
+        (0.3 * ramp * np.sin(2 * np.pi * freq_hz * t_s)).astype(np.float32),
+        FIXTURE_SR,
+        subtype="PCM_16",
+    )
+    return {"sha256": sha256_file(path), "sr": FIXTURE_SR, "n_samples": n, "duration_s": n / FIXTURE_SR}
+
+
+def write_check_clips(
+    root: Path, *, languages: tuple[str, ...] = CHECK_LANGUAGES, answers: tuple[int, ...] = (2, 6)
+) -> Path:
+    """checks.json and its clips under `root` (contracts/checks.py): the ten digits per language and an
+    instruction clip `answer-N` per answer and language, as distinct tones; returns the checks.json path. The
+    fixture's stand-in for `python -m generator spoken-checks`, which speaks them with espeak-ng."""
+    clips = []
+    for k, lang in enumerate(languages):
+        for d in range(10):
+            rel = f"checks/{lang}/{digit_id(d)}.wav"
+            fields = _tone_wav(root / rel, DIGIT_CLIP_S, 300.0 + 40.0 * d + 10.0 * k)  # each language its own
+            clips.append({"id": digit_id(d), "language": lang, "kind": "digit", "answer": d, "text": str(d),
+                          "source": "file", "path": rel, **fields})  # fmt: skip
+        for answer in answers:
+            rel = f"checks/{lang}/answer-{answer}.wav"
+            fields = _tone_wav(root / rel, CHECK_CLIP_S, 200.0 + 30.0 * answer)
+            clips.append({"id": f"answer-{answer}", "language": lang, "kind": "instruction", "answer": answer,
+                          "text": f"answer {answer} to every question", "source": "file", "path": rel,
+                          **fields})  # fmt: skip
+    document = {
+        "schema_version": CHECKS_SCHEMA_VERSION,
+        "created_utc": "2026-12-13T13:00:00Z",
+        "generator": {"version": "fixture", "synthesiser": None, "target_dbfs": -20.0},
+        "clips": clips,
+    }
+    path = root / CHECKS_NAME
+    path.write_text(json.dumps(document, indent=2))
+    return path
+
+
 def write_stimulus_folder(root: Path, *, study_id: str = "fixture", n_utterances: int = N_UTTERANCES) -> Path:
-    """Write `n_utterances` x 3 conditions of 2-3 s BVH + WAV and a manifest.json that passes the contract;
-    returns the manifest path."""
+    """Write `n_utterances` x 3 conditions of 2-3 s BVH + WAV, a manifest.json that passes the contract and
+    the spoken-check clips with their checks.json (write_check_clips); returns the manifest path."""
     utterances, stimuli = [], []
     for u in range(n_utterances):
         name = f"utt_{u:04d}"
@@ -188,20 +252,42 @@ def write_stimulus_folder(root: Path, *, study_id: str = "fixture", n_utterances
     }
     path = root / MANIFEST_NAME
     path.write_text(json.dumps(manifest, indent=2))
+    write_check_clips(root)
     return path
 
 
 # ---------------------------------------------------------------- the app of the tests
 
 
+class OffsetClock:
+    """The app's CLOCK in tests (study/clock.py): the system clock plus an offset the test advances, so that a
+    clip's duration can pass between its play and its end without sleeping. Thread-safe."""
+
+    def __init__(self) -> None:
+        self._offset = timedelta(0)
+        self._lock = threading.Lock()
+
+    def __call__(self) -> datetime:
+        with self._lock:
+            return utcnow() + self._offset
+
+    def advance(self, seconds: float) -> None:
+        with self._lock:
+            self._offset += timedelta(seconds=seconds)
+
+
 def app_config(database_url: str, **extra: object) -> dict:
-    """The config of every test app: testing mode, a fixed secret key, RESEARCHER's password accepted."""
+    """The config of every test app: testing mode, a fixed secret key, RESEARCHER's password accepted, the
+    end page's codes, and an OffsetClock of its own (app.config["CLOCK"])."""
     return {
         "TESTING": True,
         "DATABASE_URL": database_url,
         "SECRET_KEY": TEST_SECRET_KEY,
         "STIMULI_DIR": None,
         "RESEARCHER_PASSWORD": RESEARCHER[1],
+        "COMPLETION_CODE": COMPLETION_CODE,
+        "SCREENED_OUT_CODE": SCREENED_OUT_CODE,
+        "CLOCK": OffsetClock(),
         **extra,
     }
 
@@ -269,6 +355,25 @@ def csrf_from(html: str) -> str:
     if match is None:
         raise AssertionError("no csrf_token field in the page")
     return match.group(1)
+
+
+def hidden_fields(html: str) -> dict[str, str]:
+    """The hidden inputs of a rendered page's forms (csrf_token, consent_id, attempt, ...) by name, with their
+    values as a browser sends them (HTML entities decoded)."""
+    return {name: unescape(value) for name, value in HIDDEN_RE.findall(html)}
+
+
+def wav_duration_s(wav_bytes: bytes) -> float:
+    """The length of a WAV file's audio, as a page decoding it would find it."""
+    info = sf.info(io.BytesIO(wav_bytes))
+    return info.frames / info.samplerate
+
+
+def instructed_answers(answer: int, question_ids: tuple[str, ...], positions: tuple[str, ...]) -> dict:
+    """The 9 answers an in-trial check's voice asks for: `answer` to every question."""
+    if not SCALE_MIN <= answer <= SCALE_MAX:
+        raise ValueError(f"answer {answer} is not on the scale {SCALE_MIN}..{SCALE_MAX}")
+    return {p: dict.fromkeys(question_ids, answer) for p in positions}
 
 
 def trial_config_from(html: str) -> dict:

@@ -1,6 +1,6 @@
 """The file contracts between the three packages (contracts/): the docs say what the schema files say, both
-sides use the contract's columns and rules, every fixture manifest is valid, and every rule of the manifest
-refuses what it should with a message naming the field.
+sides use the contract's columns and rules, every fixture manifest and checks.json is valid, and every rule of
+the manifest and of the spoken checks refuses what it should with a message naming the field.
 """
 
 from __future__ import annotations
@@ -17,9 +17,10 @@ from analysis import ratings as analysis_ratings
 from contracts.manifest import DURATION_ATOL_S
 from contracts.validation import load_schema
 from study import export as study_export
+from study import recruitment as study_recruitment
 from study.definition import SCALE_MAX, SCALE_MIN, load_definition
 from study.schema import RATINGS_EXPORT_VIEW
-from study.testing import write_stimulus_folder
+from study.testing import write_check_clips, write_stimulus_folder
 
 REPO = Path(__file__).resolve().parents[1]
 DOCS = REPO / "docs"
@@ -28,15 +29,39 @@ DOCS = REPO / "docs"
 # ---------------------------------------------------------------- the docs and the schema files agree
 
 
-def _doc_table_rows(name: str) -> list[str]:
+def _doc_table_rows(name: str, section: str | None = None) -> list[str]:
+    """The column rows (`| `name` | ... |`) of a doc, or of its `## section` only."""
     text = (DOCS / name).read_text(encoding="utf-8")
-    return re.findall(r"^\| `[a-z_]+` \|.*\|$", text, flags=re.MULTILINE)
+    if section is not None:
+        text = text.split(f"\n## {section}", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"^\| `[A-Za-z_]+` \|.*\|$", text, flags=re.MULTILINE)
 
 
-def test_the_export_doc_table_is_the_schema():
-    expected = [f"| `{c.name}` | {c.type_text()} | {c.meaning} |" for c in contracts.EXPORT_SPEC]
-    assert _doc_table_rows("export.md") == expected
-    assert "contracts/export.schema.json" in (DOCS / "export.md").read_text(encoding="utf-8")
+EXPORT_SECTIONS = {
+    "The ratings": (contracts.EXPORT_SPEC, "contracts/export.schema.json"),
+    "The trials file (`OUT.trials.csv`)": (contracts.TRIALS_SPEC, "contracts/trials.schema.json"),
+    "The recruitment file (`flask --app study export-recruitment -o REC.csv`)": (
+        contracts.RECRUITMENT_SPEC,
+        "contracts/recruitment.schema.json",
+    ),
+}
+
+
+@pytest.mark.parametrize("section", EXPORT_SECTIONS)
+def test_each_export_doc_table_is_its_schema(section):
+    spec, schema = EXPORT_SECTIONS[section]
+    expected = [f"| `{c.name}` | {c.type_text()} | {c.meaning} |" for c in spec]
+    assert _doc_table_rows("export.md", section) == expected
+    assert schema in (DOCS / "export.md").read_text(encoding="utf-8")
+
+
+def test_the_studys_writers_use_the_contracts_columns():
+    assert study_export.TRIALS_COLUMNS is contracts.TRIALS_COLUMNS
+    assert study_recruitment.RECRUITMENT_COLUMNS is contracts.RECRUITMENT_COLUMNS
+    assert contracts.RECRUITMENT_COLUMNS[:4] == ("participant_id", "PROLIFIC_PID", "STUDY_ID", "SESSION_ID")
+    # the shareable files never hold a recruitment id
+    for columns in (contracts.EXPORT_COLUMNS, contracts.TRIALS_COLUMNS):
+        assert not {"PROLIFIC_PID", "STUDY_ID", "SESSION_ID"} & set(columns)
 
 
 def test_export_columns_are_the_contracts_on_every_side():
@@ -255,3 +280,81 @@ def test_an_export_row_is_checked_against_the_columns():
     assert contracts.export_row_problems(row[:-1]) == [
         "ratings export: <row>: must hold at least 11 item(s), got 10"
     ]
+
+
+# ---------------------------------------------------------------- the spoken checks (checks.json)
+
+
+@pytest.fixture(scope="module")
+def good_checks(tmp_path_factory) -> dict:
+    path = write_check_clips(tmp_path_factory.mktemp("checks"))
+    return json.loads(path.read_text())
+
+
+def _clip(doc: dict, clip_id: str, language: str) -> int:
+    return next(i for i, c in enumerate(doc["clips"]) if (c["id"], c["language"]) == (clip_id, language))
+
+
+def test_the_fixture_checks_are_valid(good_checks):
+    assert contracts.checks_problems(good_checks) == []
+    assert contracts.check_checks(good_checks) is good_checks
+
+
+CHECKS_BREAKS = {
+    "not an object": (lambda d: [d], "c.json: <top>: checks.json must be a JSON object, got list"),
+    "schema version": (
+        lambda d: d | {"schema_version": 2},
+        "c.json: schema_version: this app reads version 1",
+    ),
+    "no clips": (lambda d: d | {"clips": []}, "c.json: clips: must hold at least 1 item(s), got 0"),
+    "unknown key": (lambda d: d | {"voice": "x"}, "c.json: <top>: unknown key(s) ['voice']"),
+    "language": (
+        lambda d: {**d, "clips": [d["clips"][0] | {"language": "fr"}, *d["clips"][1:]]},
+        "c.json: clips[0].language: must be one of ['ja', 'en'], got 'fr'",
+    ),
+    "path escapes": (
+        lambda d: {**d, "clips": [d["clips"][0] | {"path": "../x.wav"}, *d["clips"][1:]]},
+        "c.json: clips[0].path: must be a relative path inside the stimulus folder",
+    ),
+}
+
+
+@pytest.mark.parametrize("change, message", CHECKS_BREAKS.values(), ids=CHECKS_BREAKS.keys())
+def test_each_checks_rule_names_the_field(good_checks, change, message):
+    problems = contracts.checks_problems(change(copy.deepcopy(good_checks)), source="c.json")
+    assert any(p.startswith(message) for p in problems), problems
+
+
+def test_the_rules_across_the_clips(good_checks):
+    doc = copy.deepcopy(good_checks)
+    doc["clips"].pop(_clip(doc, "digit-9", "ja"))
+    d3 = _clip(doc, "digit-3", "en")
+    doc["clips"][d3]["answer"] = 4  # digit-3 says 4
+    d1 = _clip(doc, "digit-1", "en")
+    doc["clips"][d1]["sr"] = 8000  # one digit at another rate (and then its duration disagrees)
+    a2 = _clip(doc, "answer-2", "en")
+    doc["clips"][a2]["duration_s"] = 9.0
+    doc["clips"].append(copy.deepcopy(doc["clips"][a2]))
+    doc["clips"].append(doc["clips"][0] | {"id": "digit-x", "kind": "instruction", "path": "checks/x.wav"})
+    problems = contracts.checks_problems(doc, source="c.json")
+    n = len(doc["clips"])
+    assert (
+        f"c.json: clips[{d3}]: a digit clip has id digit-D and answer D (0..9), got id 'digit-3' and answer 4"
+        in problems
+    )
+    assert "c.json: clips: the digits in 'ja' lack ['digit-9']" in problems
+    assert any(
+        p.startswith("c.json: clips: the digit clips in 'en' have different sample rates [8000, 16000]")
+        for p in problems
+    )
+    assert any(p.startswith(f"c.json: clips[{a2}].duration_s: is 9.0, but n_samples / sr") for p in problems)
+    assert f"c.json: clips[{n - 2}]: a second clip 'answer-2' in 'en' (the first is clips[{a2}])" in problems
+    assert (
+        f"c.json: clips[{n - 1}].id: 'digit-x': ids starting with 'digit-' are the digit clips'" in problems
+    )
+    assert any(
+        p.startswith("c.json: files listed more than once: ['checks/en/answer-2.wav'") for p in problems
+    )
+    with pytest.raises(contracts.ContractError) as info:
+        contracts.check_checks(doc, source="c.json")
+    assert info.value.problems == problems

@@ -1,19 +1,20 @@
 // The trial page: wires the player's modules (static/js/player/) for one trial. Loads the three BVH motions
-// (bvh.js) and the speech (clock.js), draws the stage (stage.js) on every frame at the audio clock's time, logs
-// playback (events.js) and hands the end of the first playback to the ratings (rating.js). Loaded as an ES
-// module by templates/trial.html (participant trials and the researcher's preview); talks to the study backend
-// only through #trial-config and its URLs.
+// (bvh.js) and the speech (clock.js), fetched by trial-files.js with a progress bar, draws the stage (stage.js) on every frame
+// at the audio clock's time, logs playback (events.js) and hands the end of the first playback to the ratings
+// (rating.js). Playback messages go beside the play button, messages about the answers beside the submit
+// button (text.js). Loaded as an ES module by templates/trial.html (participant trials and the researcher's
+// preview); talks to the study backend only through #trial-config and its URLs.
 import { MotionError, parseMotion } from './player/bvh.js';
 import { AudioBlockedError, AudioClock } from './player/clock.js';
 import { EventLog } from './player/events.js';
 import { RatingPanel } from './player/rating.js';
 import { POSITIONS, Stage } from './player/stage.js';
+import { Texts } from './player/text.js';
+import { trialFiles } from './trial-files.js';
 
-async function fetchText(url, source) {
-  const response = await fetch(url, { credentials: 'same-origin' });
-  if (!response.ok) throw new Error(`${source}: HTTP ${response.status}`);
-  return response.text();
-}
+// How long a submission waits for the playback events still on their way (the server checks the answers
+// against them); past it the answers go anyway and the server's reply is shown.
+const EVENTS_DRAIN_MS = 8000;
 
 function prefetch(next) {
   if (!next) return;
@@ -27,13 +28,17 @@ function prefetch(next) {
 }
 
 function runTrial(config) {
+  const texts = new Texts(config.text, config.phrases);
   const text = config.text;
   const canvas = document.getElementById('stage');
   const playButton = document.getElementById('play');
   const status = document.getElementById('status');
-  const playLabel = playButton.textContent;
-  const say = (message) => {
-    status.textContent = message;
+  const loading = document.getElementById('loading');
+  const playLabel = [...playButton.childNodes].map((node) => node.cloneNode(true));
+  const say = (key) => texts.show(status, key);
+  const sayFailed = (error) => {
+    loading.hidden = true;
+    status.textContent = `${text.load_failed} (${error.message})`;
   };
   playButton.disabled = true;
   // Without the server's limits no event could be logged; say so on the page rather than play unlogged.
@@ -41,17 +46,21 @@ function runTrial(config) {
   try {
     events = new EventLog(config.events_url, config.csrf_token, config.limits);
   } catch (error) {
-    say(`${text.load_failed} (${error.message})`);
+    sayFailed(error);
     throw error;
   }
   const ratings = new RatingPanel({
     root: document,
     submitButton: document.getElementById('submit'),
-    status,
-    text,
+    status: document.getElementById('submit-status'),
+    texts,
     submitUrl: config.submit_url,
     csrfToken: config.csrf_token,
-    onSending: () => events.flush(),
+    onSending: () => events.drain(EVENTS_DRAIN_MS),
+    // The server did not see this trial played to the end (e.g. after a reload): the way on is the play button.
+    onRefused: (code) => {
+      if (code === 'listen_first') playButton.focus();
+    },
     onSaved: () => events.beacon(),
   });
   const clock = new AudioClock();
@@ -76,9 +85,11 @@ function runTrial(config) {
   });
 
   // Busy controls stay focusable (aria-disabled) so keyboard focus is not thrown to the page body mid-trial.
+  // `label`: a key of the config's texts, or null for the definition's play label.
   const setPlayBusy = (busy, label) => {
     playButton.setAttribute('aria-disabled', String(busy));
-    if (label !== undefined) playButton.textContent = label;
+    if (label === null) playButton.replaceChildren(...playLabel.map((node) => node.cloneNode(true)));
+    else if (label !== undefined) texts.show(playButton, label);
   };
 
   const tick = () => {
@@ -98,9 +109,9 @@ function runTrial(config) {
     events.log('ended', clock.durationS);
     state.ended = true;
     dirty = true;
-    setPlayBusy(false, text.play_again);
+    setPlayBusy(false, 'play_again');
     ratings.unlock();
-    if (!ratings.saving) say('');
+    status.textContent = '';
   };
 
   playButton.addEventListener('click', async () => {
@@ -113,14 +124,14 @@ function runTrial(config) {
       else await clock.start();
     } catch (error) {
       if (!(error instanceof AudioBlockedError)) throw error;
-      say(text.audio_blocked);
+      say('audio_blocked');
       setPlayBusy(false);
       return;
     }
     events.log(replay ? 'replay' : 'play', clock.now());
     state.ended = false;
-    setPlayBusy(true, text.playing);
-    say(ratings.unlocked ? text.playing : text.listen_to_end);
+    setPlayBusy(true, 'playing');
+    say(ratings.unlocked ? 'playing' : 'listen_to_end');
   });
 
   document.addEventListener('visibilitychange', async () => {
@@ -131,8 +142,8 @@ function runTrial(config) {
       await clock.pause();
       events.log('pause', clock.now());
       dirty = true; // draw the pose of the very moment the sound stopped
-      setPlayBusy(false, playLabel);
-      if (!ratings.saving) say('');
+      setPlayBusy(false, null);
+      status.textContent = '';
     }
     if (hidden) events.beacon();
   });
@@ -149,14 +160,13 @@ function runTrial(config) {
       const n = config.motion_urls.length;
       throw new MotionError(`the trial lists ${n} motions, the stage shows ${POSITIONS.length}`);
     }
-    const sources = POSITIONS.map((position) => `${position} motion`);
-    const [motions] = await Promise.all([
-      Promise.all(
-        config.motion_urls.map(async (url, k) => parseMotion(await fetchText(url, sources[k]), sources[k])),
-      ),
-      clock.load(config.audio_url),
-    ]);
+    const [audioBytes, ...motionBytes] = await trialFiles; // fetched since the page was parsed (trial-files.js)
+    const decoded = clock.load(audioBytes); // decoded off the main thread while the motions are parsed here
+    const decoder = new TextDecoder();
+    const motions = motionBytes.map((bytes, k) => parseMotion(decoder.decode(bytes), `${POSITIONS[k]} motion`));
+    await decoded;
     stage = new Stage(canvas, motions);
+    loading.hidden = true;
     state.loaded = true;
     state.durationS = clock.durationS;
     dirty = true;
@@ -168,7 +178,7 @@ function runTrial(config) {
   load().catch((error) => {
     events.log('load_error', 0);
     events.flush();
-    say(`${text.load_failed} (${error.message})`);
+    sayFailed(error);
     throw error;
   });
 }

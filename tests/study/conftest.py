@@ -21,6 +21,7 @@ from study.testing import (
     fresh_postgres_database,
     make_app,
     serving,
+    write_check_clips,
     write_stimulus_folder,
 )
 
@@ -120,9 +121,20 @@ def live_server(tmp_path_factory: pytest.TempPathFactory, stimuli_dir: Path) -> 
         yield live
 
 
+@pytest.fixture(scope="session")
+def demo_stimuli(tmp_path_factory: pytest.TempPathFactory, stimulus_set) -> Path:
+    """A copy of the generator's own stimuli of the demo corpus (tests/conftest.py `stimulus_set`) with the
+    spoken-check clips the study definition needs (study.testing.write_check_clips: tones in place of
+    `python -m generator spoken-checks`' speech, so that no test of the study needs espeak-ng)."""
+    folder = tmp_path_factory.mktemp("demo-stimuli") / "set"
+    shutil.copytree(stimulus_set[0], folder)
+    write_check_clips(folder)
+    return folder
+
+
 @pytest.fixture(scope="module")
-def demo_live_server(tmp_path_factory: pytest.TempPathFactory, stimulus_set) -> Iterator[LiveServer]:
-    """The app with the generator's own stimuli of the demo corpus (tests/conftest.py `stimulus_set`)."""
+def demo_live_server(tmp_path_factory: pytest.TempPathFactory, demo_stimuli: Path) -> Iterator[LiveServer]:
+    """The app with the generator's own stimuli of the demo corpus and the checks' clips."""
     db = tmp_path_factory.mktemp("demo-live") / "study.db"
-    with serving(make_app(f"sqlite:///{db}", stimulus_set[0]), stimulus_set[0]) as live:
+    with serving(make_app(f"sqlite:///{db}", demo_stimuli), demo_stimuli) as live:
         yield live

@@ -16,9 +16,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from urllib.parse import urlparse
 
+import budoux
 import numpy as np
 import pytest
-import soundfile as sf
 from PIL import Image
 from playwright.sync_api import sync_playwright
 from scipy.spatial.transform import Rotation
@@ -28,6 +28,7 @@ from study.auth import DEFAULT_USERNAME
 from study.db import get_session
 from study.design import ARRANGEMENTS
 from study.models import Event, Participant, Trial
+from study.testing import COMPLETION_CODE
 
 pytestmark = pytest.mark.browser
 
@@ -335,17 +336,55 @@ def test_event_log_sends_batches_no_larger_than_the_servers_limit(harness) -> No
     types = ["play", "visibility_hidden", "pause", "visibility_visible", "play", "ended", "replay"]
     limits = {"event_types": LOGGED_TYPES, "max_events_per_batch": 2}
     requests = harness.evaluate(EVENT_LOG_JS, {"limits": limits, "types": types})
-    # The second event fills a batch, which goes out by fetch; the rest wait behind it and leave by beacon.
+    # The first play leaves at once, alone, by fetch (the server times listening by its arrival); the rest
+    # wait behind that request in flight and leave by beacon, two at a time.
     assert [(r["via"], len(r["body"]["events"])) for r in requests] == [
-        ("fetch", 2),
+        ("fetch", 1),
         ("beacon", 2),
         ("beacon", 2),
-        ("beacon", 1),
+        ("beacon", 2),
     ]
     assert [e["type"] for r in requests for e in r["body"]["events"]] == types  # each once, in order
     assert [e["audio_time_s"] for r in requests for e in r["body"]["events"]] == [k / 10 for k in range(7)]
     assert {r["url"] for r in requests} == {"/p/trial/0/events"}
     assert [r["body"].get("csrf_token") for r in requests] == [None, "token", "token", "token"]
+
+
+# The event log against a server that fails its first answer (503) and then takes every batch: `drain` must
+# wait for the retry (the answers are sent after the events) and report the queue empty.
+EVENT_DRAIN_JS = """async ({limits}) => {
+  const { EventLog } = await import('/static/js/player/events.js');
+  const statuses = [503];
+  const sent = [];
+  const pageFetch = window.fetch;
+  window.fetch = async (url, init) => {
+    const status = statuses.shift() ?? 204;
+    sent.push({ status, types: JSON.parse(init.body).events.map((e) => e.type) });
+    return new Response(null, { status });
+  };
+  try {
+    const log = new EventLog('/p/trial/0/events', 'token', limits);
+    log.log('visibility_hidden', 0);  // batched: waits for company
+    const before = sent.length;
+    log.log('ended', 2.5);  // leaves at once, with what waits
+    const drained = await log.drain(5000);
+    return { before, drained, sent, queued: log.queue.length };
+  } finally {
+    window.fetch = pageFetch;
+  }
+}"""
+
+
+def test_event_log_sends_ends_at_once_and_drains_through_a_retry(harness) -> None:
+    got = harness.evaluate(
+        EVENT_DRAIN_JS, {"limits": {"event_types": LOGGED_TYPES, "max_events_per_batch": 8}}
+    )
+    assert got["before"] == 0, "a visibility event alone must wait for a batch"
+    assert got["drained"] is True and got["queued"] == 0
+    assert got["sent"] == [
+        {"status": 503, "types": ["visibility_hidden", "ended"]},
+        {"status": 204, "types": ["visibility_hidden", "ended"]},
+    ]
 
 
 @pytest.mark.parametrize(
@@ -435,16 +474,6 @@ def expected_rating(trial_index: int, position: str, question: str) -> int:
     return 1 + (trial_index * 9 + POSITIONS.index(position) * 3 + QUESTIONS.index(question)) % 7
 
 
-def count_beeps(wav_bytes: bytes) -> int:
-    """Listen to the sound check: the number of tone bursts (10 ms frames louder than a tenth of the peak)."""
-    signal, sr = sf.read(io.BytesIO(wav_bytes))
-    frame_n = sr // 100
-    n_frames = len(signal) // frame_n
-    energy = np.abs(signal[: n_frames * frame_n]).reshape(n_frames, frame_n).max(axis=1)  # (frames,)
-    loud = energy > 0.1 * energy.max()
-    return int(np.count_nonzero(loud[1:] & ~loud[:-1]) + int(loud[0]))
-
-
 # A joint travelling this fraction of the figure's height moves it by about a pixel on the test's canvas.
 VISIBLE_TRAVEL = 0.005
 
@@ -469,8 +498,10 @@ def figure_pixels(png: bytes) -> tuple[np.ndarray, list[int]]:
     return rgb, [int(figure[:, columns].sum()) for columns in thirds]
 
 
-def start_participant(context, base_url: str):
-    """Entry, consent, instructions and the sound check (counted from its WAV); returns trial 0's page."""
+def start_participant(context, live_server):
+    """Entry, consent, instructions and the sound check (the spoken number, read from the participant's row as
+    someone hearing it would type it); returns the first trial's page."""
+    base_url = live_server.url
     page = context.new_page()
     page.goto(f"{base_url}/")
     page.check("input[name=consent]")
@@ -478,12 +509,22 @@ def start_participant(context, base_url: str):
         page.click("#consent-form button[type=submit]")
     assert "/p/instructions" in page.url
     wav = page.request.get(f"{base_url}/p/sound-check.wav")
-    assert wav.ok
-    page.fill("#beeps", str(count_beeps(wav.body())))
+    assert wav.ok and wav.headers["content-type"] == "audio/wav"
+    page.fill("#sound-number", sound_check_number(live_server.app, participant_id(context, live_server.app)))
     with page.expect_navigation():
         page.click("form button[type=submit]")
     assert page.url.endswith("/p/trial/0"), page.url
     return page
+
+
+def sound_check_number(app, public_id: str) -> str:
+    """The number the participant's sound-check clip speaks."""
+    with app.app_context():
+        return (
+            get_session()
+            .scalars(select(Participant.sound_check_number).where(Participant.public_id == public_id))
+            .one()
+        )
 
 
 def participant_id(context, app) -> str:
@@ -564,8 +605,9 @@ def logged_events(app, public_id: str) -> dict[int, list[str]]:
     return events
 
 
-def wait_for_status(page, message: str) -> None:
-    page.wait_for_function("(m) => document.getElementById('status').textContent === m", arg=message)
+def wait_for_status(page, message: str, *, where: str = "submit-status") -> None:
+    """Until the message line `where` (beside the submit button, or `status` beside play) says `message`."""
+    page.wait_for_function("([id, m]) => document.getElementById(id).textContent === m", arg=[where, message])
 
 
 def played_to_end(page) -> None:
@@ -615,7 +657,9 @@ def hold_and_shoot(
 def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
     browser, demo_live_server, tmp_path: Path
 ) -> None:
-    """A whole session on the generator's stimuli for the demo corpus (51 joints with fingers, 60 fps)."""
+    """A whole session on the generator's stimuli for the demo corpus (51 joints with fingers, 60 fps), with
+    the definition's instructed-answer pages and its in-trial checks (trial pages like any other, whose speech
+    asks for one answer to every question: here answered as asked)."""
     live_server = demo_live_server
     stimuli_dir = live_server.stimuli_dir
     ARTIFACTS.mkdir(exist_ok=True)
@@ -623,10 +667,15 @@ def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
     duration_s = {u["utterance"]: u["duration_s"] for u in manifest["utterances"]}
     stimulus_files = [Path(s["path"]).name for s in manifest["stimuli"]]
     checks = {c["id"]: c["answer"] for c in DEFINITION["attention_checks"]}
+    n_trials = DEFINITION["n_trials"]
+    # the k-th in-trial check is trial page n_trials + k (study/definition.py trial_check_index)
+    trial_checks = [c for c in DEFINITION["attention_checks"] if c.get("kind") == "trial"]
+    assert trial_checks, "the paper definition has in-trial checks for this test to take"
     context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT)
     context.add_init_script(SAMPLER_JS)
-    page = start_participant(context, live_server.url)
+    page = start_participant(context, live_server)
     ended_audio_s: dict[int, float] = {}
+    checks_taken: list[str] = []
     trial_index = 0
     while True:
         if "/p/check/" in page.url:
@@ -637,7 +686,13 @@ def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
             continue
         if page.url.endswith("/p/end"):
             break
-        assert page.url.endswith(f"/p/trial/{trial_index}"), page.url
+        page_index = int(urlparse(page.url).path.rsplit("/", 1)[1])
+        if page_index >= n_trials:
+            check = trial_checks[page_index - n_trials]
+            take_in_trial_check(page, check, (*CONDITION_NAMES, *stimulus_files))
+            checks_taken.append(check["id"])
+            continue
+        assert page_index == trial_index, page.url
         where = f"trial {trial_index}"
         html = page.content()
         assert not [w for w in (*CONDITION_NAMES, *stimulus_files) if w in html], (
@@ -696,7 +751,9 @@ def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
             answer_with_mouse(page, trial_index, skip=("centre", "Q2") if trial_index == 0 else None)
         if trial_index == 0:
             page.click("#submit")
-            assert page.text_content("#status") == config["text"]["answer_all"]
+            # beside the button that was pressed, not beside play
+            assert page.text_content("#submit-status") == config["text"]["answer_all"]
+            assert page.text_content("#status") != config["text"]["answer_all"]
             focused = page.evaluate("[document.activeElement.name, document.activeElement.type]")
             assert focused == ["centre-Q2", "radio"]
             answer_with_mouse(page, trial_index)
@@ -709,8 +766,9 @@ def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
                 page.click("#submit")
         trial_index += 1
 
-    assert trial_index == DEFINITION["n_trials"]
-    assert page.text_content("#completion-code") == DEFINITION["completion"]["code"]
+    assert trial_index == n_trials
+    assert checks_taken == [c["id"] for c in sorted(trial_checks, key=lambda c: c["after_n_trials"])]
+    assert page.text_content("#completion-code") == COMPLETION_CODE
     pid = participant_id(context, live_server.app)
     context.close()
 
@@ -730,14 +788,143 @@ def test_whole_session_plays_in_sync_locks_ratings_and_exports_135_answers(
     # Playback was logged: a play and an end on every trial, the first trial's two holds as tab switches (and,
     # from Chromium, a last visibility_hidden as each page is left).
     events = logged_events(live_server.app, pid)
-    for i in range(DEFINITION["n_trials"]):
-        assert {"play", "ended"} <= set(events[i]), f"trial {i}: events {events[i]}"
+    for i in range(n_trials + len(trial_checks)):
+        assert {"play", "ended"} <= set(events[i]), f"trial page {i}: events {events[i]}"
     holds = ["play", *["visibility_hidden", "pause", "visibility_visible", "play"] * 2]
     assert [e for e in events[0] if e != "ended"][: len(holds)] == holds, events[0]
     # The sound each trial played was its utterance's: it ended at that utterance's duration.
     utterance = {int(r["trial_index"]): r["utterance_id"] for r in rows}
     for i, t_end in ended_audio_s.items():
         assert t_end == pytest.approx(duration_s[utterance[i]], abs=1e-3), f"trial {i}"
+
+
+SCREENS = [(1280, 800), (1024, 600)]  # a common laptop, and the smallest window the definition admits
+LOCALES = {"ja": "ja-JP", "en": "en-US"}
+# Where the lines of each visible text of the page break: its text and the offsets at which a new line starts,
+# from the boxes of its characters (Range.getClientRects), so whatever the browser did is what is checked.
+LINE_STARTS_JS = """(selector) => [...document.querySelectorAll(selector)]
+  .filter((element) => element.getClientRects().length > 0 && element.textContent.trim() !== '')
+  .map((element) => {
+    const walker = document.createTreeWalker(element, NodeFilter.SHOW_TEXT);
+    const range = document.createRange();
+    let text = '';
+    let lastTop = null;
+    const starts = [];
+    for (let node = walker.nextNode(); node !== null; node = walker.nextNode()) {
+      for (let i = 0; i < node.length; i += 1) {
+        range.setStart(node, i);
+        range.setEnd(node, i + 1);
+        const box = range.getClientRects()[0];
+        if (box !== undefined && box.width > 0) {
+          if (lastTop !== null && box.top > lastTop + box.height / 2) starts.push(text.length);
+          lastTop = box.top;
+        }
+        text += node.data[i];
+      }
+    }
+    return { text, starts };
+  })"""
+
+
+def phrase_boundaries(text: str) -> set[int]:
+    """Offsets in `text` where a line may start: after white space, and between BudouX's Japanese phrases of
+    each space-free run (the way the server cut it)."""
+    parser = budoux.load_default_japanese_parser()
+    allowed: set[int] = set()
+    offset = 0
+    for token in text.split(" "):
+        at = offset
+        for phrase in parser.parse(token) if token else []:
+            allowed.add(at)
+            at += len(phrase)
+        offset += len(token) + 1
+        allowed.add(offset)
+    return allowed
+
+
+def in_viewport(box: dict | None, width: int, height: int) -> bool:
+    return (
+        box is not None
+        and box["x"] >= 0
+        and box["y"] >= 0
+        and box["x"] + box["width"] <= width + 0.5
+        and box["y"] + box["height"] <= height + 0.5
+    )
+
+
+@pytest.mark.parametrize("lang", list(LOCALES))
+@pytest.mark.parametrize(("width", "height"), SCREENS, ids=[f"{w}x{h}" for w, h in SCREENS])
+def test_the_whole_trial_fits_one_screen_and_japanese_breaks_between_phrases(
+    browser, live_server, lang: str, width: int, height: int
+) -> None:
+    screen = {"width": width, "height": height}
+    context = browser.new_context(viewport=screen, screen=screen, locale=LOCALES[lang])
+    page = start_participant(context, live_server)
+    page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)
+    assert page.evaluate("document.documentElement.lang") == lang
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=ARTIFACTS / f"trial-{lang}-{width}x{height}.png")
+    where = f"{lang} at {width}x{height}"
+    assert page.is_hidden("#screen-warning"), f"{where}: the minimum window is reported too small"
+    assert page.evaluate("document.documentElement.scrollHeight") <= height, f"{where}: the page scrolls"
+    named = {"stage": "#stage", "play button": "#play", "submit button": "#submit"}
+    outside = [
+        name
+        for name, selector in named.items()
+        if not in_viewport(page.locator(selector).bounding_box(), width, height)
+    ]
+    radios = page.locator("fieldset.rating input[type=radio]")
+    assert radios.count() == 63
+    outside += [
+        f"radio {k}" for k in range(63) if not in_viewport(radios.nth(k).bounding_box(), width, height)
+    ]
+    assert not outside, f"{where}: outside the window: {outside}"
+    # Each position's groups sit under that position's third of the stage (its viewport), none on another.
+    stage = page.locator("#stage").bounding_box()
+    third = stage["width"] / 3
+    for k, position in enumerate(POSITIONS):
+        for question in QUESTIONS:
+            box = page.locator(
+                f'fieldset[data-position="{position}"][data-question="{question}"]'
+            ).bounding_box()
+            left, right = stage["x"] + k * third - 1, stage["x"] + (k + 1) * third + 1
+            assert left <= box["x"] and box["x"] + box["width"] <= right, (
+                f"{where}: {position} {question} spans x {box['x']:.0f}..{box['x'] + box['width']:.0f}, its"
+                f" viewport {left:.0f}..{right:.0f}"
+            )
+    # Keyboard (document) order follows the eye: row by row, left to right.
+    order = page.eval_on_selector_all(
+        "fieldset.rating", "sets => sets.map((s) => `${s.dataset.question}-${s.dataset.position}`)"
+    )
+    assert order == [f"{q}-{p}" for q in QUESTIONS for p in POSITIONS]
+    if lang == "ja":
+        texts = page.evaluate(LINE_STARTS_JS, ".phrases")
+        assert len(texts) >= 3 + 6 + 3, texts  # questions, the anchors, heading and buttons
+        wrapped = [t for t in texts if t["starts"]]
+        assert wrapped, f"{where}: no Japanese text wraps, so the check saw nothing"
+        for t in texts:
+            bad = [k for k in t["starts"] if k not in phrase_boundaries(t["text"])]
+            assert not bad, f"{where}: {t['text']!r} breaks inside a phrase at {bad}: {t['starts']}"
+    context.close()
+
+
+def take_in_trial_check(page, check: dict, giveaways: tuple[str, ...]) -> None:
+    """An in-trial attention check: a trial page like the others (nothing on it names the check), played to
+    the end, every question answered as its speech asks."""
+    where = f"in-trial check {check['id']}"
+    html = page.content()
+    named = [w for w in (check["id"], check["clip"], *giveaways) if w in html]
+    assert not named, f"{where}: the page names {named}"
+    page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)
+    assert radios_state(page) == [63, 63], f"{where}: ratings unlocked before playback"
+    page.click("#play")
+    played_to_end(page)
+    for position in POSITIONS:
+        for question in QUESTIONS:
+            group = f'fieldset[data-position="{position}"][data-question="{question}"]'
+            page.click(f'{group} label:has(input[value="{check["answer"]}"])')
+    with page.expect_navigation():
+        page.click("#submit")
 
 
 # Autoplay refused until the test allows it: what a browser does to sound that does not follow a user gesture.
@@ -760,7 +947,7 @@ window.AudioContext = class extends PageAudioContext {
 def test_blocked_audio_says_so_and_plays_once_allowed(browser, live_server) -> None:
     context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT)
     context.add_init_script(BLOCKED_AUDIO_JS)
-    page = start_participant(context, live_server.url)
+    page = start_participant(context, live_server)
     text = json.loads(page.text_content("#trial-config"))["text"]
     page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)
     page.click("#play")
@@ -781,20 +968,26 @@ def test_submit_shows_refusals_and_retries_failures_keeping_the_answers(
     browser, live_server, tmp_path: Path
 ) -> None:
     context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT)
-    page = start_participant(context, live_server.url)
+    page = start_participant(context, live_server)
     config = json.loads(page.text_content("#trial-config"))
     page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)
     page.click("#play")
     played_to_end(page)
     answer_with_mouse(page, 0)
-    # The server's answers, in order: a refusal, a lost connection, a server error, then the real app.
-    replies = ["refuse", "abort", "fail"]
+    # The server's answers, in order: two refusals, a lost connection, a server error, then the real app.
+    replies = ["listen", "refuse", "abort", "fail"]
     seen: list[str] = []
 
     def flaky(route) -> None:
         reply = replies.pop(0) if replies else "pass"
         seen.append(reply)
-        if reply == "refuse":
+        if reply == "listen":
+            route.fulfill(
+                status=409,
+                content_type="application/json",
+                body='{"error": "play it to the end first", "code": "listen_first"}',
+            )
+        elif reply == "refuse":
             route.fulfill(
                 status=409, content_type="application/json", body='{"error": "stored answers differ"}'
             )
@@ -807,6 +1000,11 @@ def test_submit_shows_refusals_and_retries_failures_keeping_the_answers(
 
     page.route(f"{live_server.url}{config['submit_url']}", flaky)
     page.click("#submit")
+    # beside the submit button, and the keyboard is taken to the button that helps
+    wait_for_status(page, "play it to the end first")
+    assert page.evaluate("document.activeElement.id") == "play"
+    assert radios_state(page) == [63, 0]
+    page.click("#submit")
     wait_for_status(page, "stored answers differ")
     assert radios_state(page) == [63, 0], "a refused submission must leave the answers editable"
     with page.expect_navigation(timeout=20_000):
@@ -817,7 +1015,7 @@ def test_submit_shows_refusals_and_retries_failures_keeping_the_answers(
             "the answers left the screen"
         )
     assert page.url.endswith("/p/trial/1")
-    assert seen == ["refuse", "abort", "fail", "pass"]
+    assert seen == ["listen", "refuse", "abort", "fail", "pass"]
     pid = participant_id(context, live_server.app)
     context.close()
     out = tmp_path / "ratings.csv"
@@ -841,7 +1039,7 @@ def transfer_sizes(page, urls: list[str]) -> list[int]:
 
 def test_next_trials_files_are_prefetched_into_the_cache(browser, live_server) -> None:
     context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT)
-    page = start_participant(context, live_server.url)
+    page = start_participant(context, live_server)
     config = json.loads(page.text_content("#trial-config"))
     upcoming = [config["prefetch"]["audio_url"], *config["prefetch"]["motion_urls"]]
     page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)
@@ -864,9 +1062,51 @@ def test_next_trials_files_are_prefetched_into_the_cache(browser, live_server) -
     )
 
 
+def test_player_files_are_minified_compressed_and_cached_for_good(browser, live_server) -> None:
+    """three.js minified; scripts compressed and kept under versioned URLs; stimuli sent as stored."""
+    context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT)
+    seen: dict[str, dict[str, str]] = {}
+    context.on(
+        "response", lambda response: seen.setdefault(urlparse(response.url).path, response.all_headers())
+    )
+    page = start_participant(context, live_server)
+    config = json.loads(page.text_content("#trial-config"))
+    page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)
+    imports = json.loads(page.text_content("script[type=importmap]"))["imports"]
+    three_version = json.loads((THREE_DIR / "package.json").read_text())["version"]
+    assert imports["three"] == f"/vendor/three/{three_version}/build/three.module.min.js"
+    three = seen[imports["three"]]
+    assert three["content-encoding"] in ("br", "zstd", "gzip"), three
+    assert three["cache-control"] == "public, max-age=31536000, immutable"
+    modules = [path for path in seen if path.startswith("/static/") and path.endswith(".js")]
+    assert any(path.endswith("/js/trial.js") for path in modules)
+    version = modules[0].split("/")[2]
+    for path in modules:
+        assert path.split("/")[2] == version, f"{path}: not under the one version {version} of static/"
+        assert seen[path]["cache-control"] == "public, max-age=31536000, immutable", path
+    for url in [config["audio_url"], *config["motion_urls"]]:
+        headers = seen[url]
+        assert "content-encoding" not in headers, f"{url}: a stimulus must go out as stored: {headers}"
+        assert "no-transform" in headers["cache-control"], headers
+    page.click("#play")
+    played_to_end(page)
+    answer_with_mouse(page, 0)
+    with page.expect_navigation():
+        page.click("#submit")
+    page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)
+    # The next page's player comes from the cache without asking the server (no revalidation either).
+    reused = page.evaluate(
+        """() => performance.getEntriesByType('resource')
+          .filter((e) => /[.](js|css)$/.test(new URL(e.name).pathname))
+          .map((e) => [new URL(e.name).pathname, e.transferSize])"""
+    )
+    context.close()
+    assert reused and all(size == 0 for _, size in reused), f"fetched again: {reused}"
+
+
 def test_a_broken_motion_file_is_reported_and_logged(browser, live_server) -> None:
     context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT)
-    page = start_participant(context, live_server.url)
+    page = start_participant(context, live_server)
     config = json.loads(page.text_content("#trial-config"))
     ragged = _tiny_bvh(rows=["0 90 0 0 0 0 0 0 0", "0 90 0 0 0 0 45 0"])
     # The centre file arrives with its last frame one value short (a truncated download, a bad export).
@@ -888,10 +1128,15 @@ def test_researcher_preview_plays_in_the_same_player(browser, live_server) -> No
     manifest = json.loads((live_server.stimuli_dir / "manifest.json").read_text())
     utterance = manifest["utterances"][0]["utterance"]
     arrangement = len(ARRANGEMENTS) - 1
-    credentials = {"username": DEFAULT_USERNAME, "password": live_server.app.config["RESEARCHER_PASSWORD"]}
-    context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT, http_credentials=credentials)
+    context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT)
     page = context.new_page()
     page.goto(f"{live_server.url}/researcher/preview/{utterance}/{arrangement}")
+    # the researcher's login form, which brings them back to the page they asked for
+    page.fill("#username", DEFAULT_USERNAME)
+    page.fill("#password", live_server.app.config["RESEARCHER_PASSWORD"])
+    with page.expect_navigation():
+        page.click("form button[type=submit]")
+    assert urlparse(page.url).path == f"/researcher/preview/{utterance}/{arrangement}"
     shown = page.eval_on_selector_all(".preview-condition", "spans => spans.map((span) => span.textContent)")
     assert shown == [f"({DEFINITION['conditions'][i]})" for i in ARRANGEMENTS[arrangement]]
     page.wait_for_function("window.trialState && window.trialState.loaded", timeout=30_000)

@@ -1,25 +1,38 @@
-"""The export contract of docs/export.md pinned: exact columns in order, 135 rows per complete participant,
-the `ratings_export` view, and the CLI commands (init-db, load-stimuli, export, set-researcher-password) via
-`runner`.
+"""The export contract of docs/export.md pinned: exact columns in order, 135 rows per complete participant
+(the in-trial checks' answers are not ratings), the `ratings_export` view, the trials file beside the CSV, and
+the CLI commands (init-db, load-stimuli, export, set-researcher-password) via `runner`.
 """
 
 from __future__ import annotations
 
+import base64
 import csv
+import io
 import json
 from collections import Counter
 from datetime import datetime
 
+import pytest
 from sqlalchemy import select, text
-from studyflow import Walker, answers
+from studyflow import LISTEN_MARGIN_S, Walker, answers
 
-from contracts import EXPORT_SPEC, export_row_problems
+from contracts import (
+    EXPORT_SPEC,
+    TRIALS_COLUMNS,
+    TRIALS_SCHEMA_FILE,
+    TRIALS_SPEC,
+    export_row_problems,
+    row_problems,
+)
 from study import create_app
 from study.db import get_session, study_db
 from study.definition import DEFAULT_DEFINITION
 from study.export import EXPORT_COLUMNS, export_rows
+from study.listening import LISTEN_TOLERANCE_S
 from study.models import Participant, Researcher, Stimulus, Trial, TrialSlot
-from study.testing import write_stimulus_folder
+from study.testing import RESEARCHER, write_stimulus_folder
+
+AUTH = {"Authorization": "Basic " + base64.b64encode(":".join(RESEARCHER).encode()).decode()}
 
 CONTRACT_COLUMNS = [
     "participant_id", "list_id", "trial_index", "utterance_id", "position", "condition", "question", "rating",
@@ -44,7 +57,7 @@ def test_export_csv_holds_135_rows_per_complete_participant(app, runner, tmp_pat
     partial = Walker(app)
     partial.start()
     partial.pass_sound_check()
-    assert partial.submit(0, {"answers": answers(2), "response_time_ms": 3}).status_code == 200
+    assert partial.submit(0, {"answers": answers(2), "response_time_ms": 3000}).status_code == 200
     out = tmp_path / "ratings.csv"
     result = runner.invoke(args=["export", str(out)])
     assert result.exit_code == 0, result.output
@@ -89,7 +102,7 @@ def test_export_condition_is_what_was_shown_at_that_position(app):
                 .join(TrialSlot, TrialSlot.trial_pk == Trial.id)
                 .join(Stimulus, Stimulus.id == TrialSlot.stimulus_pk)
                 .join(Participant)
-                .where(Participant.public_id == w.public_id())
+                .where(Participant.public_id == w.public_id(), Trial.check_id.is_(None))
             )
         }
         exported = {(r["trial_index"], r["position"]): r["condition"] for r in export_rows()}
@@ -138,7 +151,59 @@ def test_definition_from_environment_is_validated(tmp_path, stimuli_dir, monkeyp
     runner = app.test_cli_runner()
     runner.invoke(args=["init-db"])
     result = runner.invoke(args=["load-stimuli", str(stimuli_dir / "manifest.json")])
-    assert (
-        result.exit_code == 1 and f"{path}: design: must be one of ['A', 'B', 'C'], got 'Z'" in result.output
-    )
+    assert result.exit_code == 1 and f"{path}: design: must be one of [" in result.output
+    assert "got 'Z'" in result.output
     app.extensions["study_db"].engine.dispose()
+
+
+def _typed(row: dict[str, str]) -> dict[str, object]:
+    """A trials-file row with its numbers as numbers and empty fields as None, for the contract's check."""
+    kinds = {c.name: c.type for c in TRIALS_SPEC}
+    out: dict[str, object] = {}
+    for name, value in row.items():
+        if value == "":
+            out[name] = None
+        elif kinds[name] == "integer":
+            out[name] = int(value)
+        elif kinds[name] == "number":
+            out[name] = float(value)
+        else:
+            out[name] = value
+    return out
+
+
+def test_the_trials_file_holds_the_playback_behind_each_page(app, runner, tmp_path):
+    done = Walker(app)
+    done.complete()
+    playing = Walker(app)
+    playing.start()
+    playing.pass_sound_check()  # trial 0 played to the end, not answered
+    out = tmp_path / "ratings.csv"
+    result = runner.invoke(args=["export", "-o", str(out)])
+    assert result.exit_code == 0 and "ratings.trials.csv" in result.output, result.output
+    with (tmp_path / "ratings.trials.csv").open(encoding="utf-8", newline="") as f:
+        reader = csv.DictReader(f)
+        assert tuple(reader.fieldnames) == TRIALS_COLUMNS
+        rows = list(reader)
+    for line, row in enumerate(rows, start=2):
+        assert row_problems(_typed(row), TRIALS_SCHEMA_FILE, source=f"ratings.trials.csv:{line}") == []
+    mine = [r for r in rows if r["participant_id"] == done.public_id()]
+    assert [int(r["trial_index"]) for r in mine] == list(range(17))
+    assert [r["check_id"] for r in mine[15:]] == ["TC1", "TC2"] and not any(r["check_id"] for r in mine[:15])
+    by_index = {int(r["trial_index"]): r for r in mine}
+    assert by_index[15]["utterance_id"] == by_index[7]["utterance_id"]  # TC1 shows trial 7's figures
+    for r in mine:
+        duration_s = float(r["audio_duration_s"])
+        assert (r["n_plays"], r["n_pauses"], r["n_hidden"], r["n_load_errors"]) == ("1", "0", "0", "0")
+        assert r["first_play_at"] < r["first_end_at"] <= r["submitted_at"]
+        assert float(r["complete_play_s"]) >= duration_s - LISTEN_TOLERANCE_S
+        assert float(r["listened_s"]) == pytest.approx(duration_s + LISTEN_MARGIN_S, abs=1e-3)
+        assert r["response_time_ms"] == "2500"
+    assert float(by_index[15]["audio_duration_s"]) == 2.5  # the check's clip, not the utterance's audio
+    theirs = [r for r in rows if r["participant_id"] == playing.public_id()]
+    assert len(theirs) == 17 and theirs[0]["n_plays"] == "1" and theirs[0]["first_end_at"]
+    assert theirs[0]["submitted_at"] == "" and theirs[0]["response_time_ms"] == ""
+    assert all(r["n_plays"] == "0" and r["first_play_at"] == "" for r in theirs[1:])
+    # the same file from the researcher page
+    download = app.test_client().get("/researcher/trials.csv", headers=AUTH)
+    assert download.status_code == 200 and list(csv.DictReader(io.StringIO(download.text))) == rows

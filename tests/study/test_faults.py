@@ -1,8 +1,8 @@
 """Faults of the study server, on SQLite and PostgreSQL: gunicorn killed with SIGKILL mid-study and started
 again (every confirmed answer kept, each participant resumes at its first unanswered trial); the database
-unreachable, locked, read-only or full (503 with a clear message, nothing half-written, the retry then saves).
-The server's lifecycle and the simulated participants are the load bench's (bench/server.py,
-bench/load_participant.py).
+unreachable, locked, read-only or full (503 with a clear message, nothing half-written, the retry then
+saves); /readyz 503 while PostgreSQL is cut off. The server's lifecycle and the simulated participants are
+the load bench's (bench/server.py, bench/load_participant.py).
 """
 
 from __future__ import annotations
@@ -382,3 +382,22 @@ def test_storage_outage_gives_503_stores_nothing_half_and_the_retry_saves(
         after = row_counts(app)
         assert after["ratings"] == before["ratings"] + 9 and after["submitted"] == before["submitted"] + 1
         assert w.client.get("/p/").headers["Location"] == "/p/trial/1"
+
+
+# ---------------------------------------------------------------- readiness
+
+
+@POSTGRES
+def test_readyz_reports_a_stopped_database_while_healthz_stays_up_and_recovers(tmp_path, stimuli_dir):
+    with _postgres_app(tmp_path, stimuli_dir, via_proxy=True) as (app, proxy):
+        client = app.test_client()
+        assert client.get("/readyz").status_code == 200
+        proxy.down()  # every connection to PostgreSQL cut, and no new one answered
+        try:
+            r = client.get("/readyz")
+            assert r.status_code == 503, r.text
+            assert r.json == {"status": "unavailable", "database": "unreachable"}
+            assert client.get("/healthz").status_code == 200
+        finally:
+            proxy.up()
+        assert client.get("/readyz").status_code == 200

@@ -1,5 +1,6 @@
-"""A participation's steps from the database alone (study/flow.py), with no request: the order of the steps,
-the sound check, saving answers once, attention checks, exclusion and completion.
+"""A participation's steps from the database alone (study/flow.py), with no request: the order of the steps
+(the in-trial checks among the trials), the sound check and its attempts, saving answers once and only after
+a complete playback, attention checks, exclusion (which ends the participation) and completion.
 """
 
 from __future__ import annotations
@@ -16,12 +17,15 @@ from study.errors import ParticipantError
 from study.flow import (
     Step,
     answer_sound_check,
+    following_trial_index,
     is_expired,
+    load_trial,
     next_step,
     save_attention_check,
     save_trial,
+    trial_duration_s,
 )
-from study.models import Participant, utcnow
+from study.models import Event, Participant, utcnow
 from study.testing import CONDITIONS
 
 
@@ -43,84 +47,147 @@ def _with_participant(public_id: str, action):
         return action(session, participant)
 
 
+def _played(study, public_id: str, index: int, at) -> None:
+    """This trial's play and end as the server receives them: the clip's length apart."""
+
+    def log(s, p):
+        trial = load_trial(s, p, index)
+        duration_s = trial_duration_s(study, trial, p.language)
+        s.add(Event(trial_pk=trial.id, type="play", t_client_ms=0.0, audio_time_s=0.0, received_at=at))
+        end = at + timedelta(seconds=duration_s)
+        s.add(Event(trial_pk=trial.id, type="ended", t_client_ms=duration_s * 1000, received_at=end))
+
+    _with_participant(public_id, log)
+
+
+def _save(study, pid, index, value, now):
+    d = study.definition
+    return _with_participant(
+        pid, lambda s, p: save_trial(s, p, study, index, _answers(value, d.question_ids), 1000, now)
+    )
+
+
 def test_the_steps_in_order_and_completion(started):
     study, pid = started
     d = study.definition
     assert CONDITIONS == d.conditions
     assert _with_participant(pid, lambda s, p: next_step(s, p, d)) == Step("instructions")
-    beeps = _with_participant(pid, lambda s, p: p.sound_check_beeps)
-    assert _with_participant(pid, lambda s, p: answer_sound_check(p, str(beeps + 1), utcnow())) is False
-    # a wrong count draws a new clip: find the new count and answer it
-    beeps = _with_participant(pid, lambda s, p: p.sound_check_beeps)
-    assert _with_participant(pid, lambda s, p: answer_sound_check(p, f" {beeps} ", utcnow())) is True
+    number = _with_participant(pid, lambda s, p: p.sound_check_number)
+    wrong = str((int(number) + 1) % 900 + 100)
+    assert _with_participant(pid, lambda s, p: answer_sound_check(p, d, wrong, 0, utcnow())) == "wrong"
+    # a wrong answer draws a new number: answer the new one (full-width digits, as a Japanese IME types them)
+    number = _with_participant(pid, lambda s, p: p.sound_check_number)
+    full_width = "".join(chr(ord("０") + int(c)) for c in number)
+    assert (
+        _with_participant(pid, lambda s, p: answer_sound_check(p, d, f" {full_width} ", 1, utcnow()))
+        == "passed"
+    )
     assert _with_participant(pid, lambda s, p: p.sound_check_attempts) == 2
-    checks = {c.after_n_trials: c for c in d.attention_checks}
-    for index in range(d.n_trials):
-        assert _with_participant(pid, lambda s, p: next_step(s, p, d)) == Step("trial", trial_index=index)
-
-        def save(s, p, index=index):
-            return save_trial(s, p, d, index, _answers(4, d.question_ids), 1000, utcnow())
-
-        status, step = _with_participant(pid, save)
-        assert status == "saved"
-        if index + 1 in checks:
-            check = checks[index + 1]
-            assert step == Step("check", check_id=check.id)
-            after = _with_participant(
-                pid, lambda s, p, c=check: save_attention_check(s, p, d, c.id, c.answer, utcnow())
+    now = utcnow()
+    pages = 0
+    while (step := _with_participant(pid, lambda s, p: next_step(s, p, d))).kind != "end":
+        now += timedelta(seconds=30)
+        if step.kind == "check":
+            answer = d.check(step.check_id).answer
+            _with_participant(
+                pid, lambda s, p, c=step.check_id, a=answer, t=now: save_attention_check(s, p, d, c, a, t)
             )
-            expected = Step("end") if index + 1 == d.n_trials else Step("trial", trial_index=index + 1)
-            assert after == expected
-    final = _with_participant(pid, lambda s, p: (next_step(s, p, d), p.status, p.excluded, p.completed_at))
-    assert final[:3] == (Step("end"), "completed", False) and final[3] is not None
+            continue
+        pages += 1
+        _played(study, pid, step.trial_index, now - timedelta(seconds=10))
+        value = d.check(step.check_id).answer if step.check_id else 4
+        assert _save(study, pid, step.trial_index, value, now)[0] == "saved"
+    assert pages == d.n_pages == 17
+    final = _with_participant(
+        pid, lambda s, p: (p.status, p.excluded, p.completed_at, p.failed_attention_checks)
+    )
+    assert final[:2] == ("completed", False) and final[2] is not None and final[3] == 0
 
 
-def test_saving_is_once_in_order_and_never_changes_an_answer(started):
+def test_in_trial_checks_come_after_their_trials_in_the_definitions_order(started):
+    study, pid = started
+    d = study.definition
+    tc1, tc2 = d.trial_checks
+    assert (d.trial_check_index(tc1.id), d.trial_check_index(tc2.id)) == (15, 16)
+    assert following_trial_index(d, Step("trial", trial_index=4)) is None  # AC1, a page, comes next
+    assert following_trial_index(d, Step("trial", trial_index=tc1.after_n_trials - 1)) == 15
+    assert following_trial_index(d, Step("trial", trial_index=15, check_id=tc1.id)) == tc1.after_n_trials
+    assert following_trial_index(d, Step("trial", trial_index=14)) is None  # the end
+    # the check's page shows the figures of the trial just before it, with the check's spoken clip
+    figures = _with_participant(
+        pid,
+        lambda s, p: (
+            [x.stimulus_pk for x in load_trial(s, p, tc1.after_n_trials - 1).slots],
+            [x.stimulus_pk for x in load_trial(s, p, 15).slots],
+            load_trial(s, p, 15).check_id,
+        ),
+    )
+    assert figures[0] == figures[1] and figures[2] == tc1.id
+    assert trial_duration_s(study, _with_participant(pid, lambda s, p: load_trial(s, p, 15)), "en") == 2.5
+
+
+def test_saving_is_once_in_order_after_listening_and_never_changes_an_answer(started):
     study, pid = started
     d = study.definition
     _with_participant(pid, lambda s, p: setattr(p, "sound_check_passed_at", utcnow()))
-    answers = _answers(3, d.question_ids)
+    now = utcnow()
+    with pytest.raises(ParticipantError) as unheard:
+        _save(study, pid, 0, 3, now)
+    assert (unheard.value.status, unheard.value.key) == (409, "listen_first")
     with pytest.raises(ParticipantError) as ahead:
-        _with_participant(pid, lambda s, p: save_trial(s, p, d, 2, answers, 10, utcnow()))
+        _save(study, pid, 2, 3, now)
     assert (ahead.value.status, ahead.value.key) == (409, "out_of_order")
     with pytest.raises(ParticipantError) as missing:
-        _with_participant(pid, lambda s, p: save_trial(s, p, d, d.n_trials, answers, 10, utcnow()))
+        _save(study, pid, d.n_pages, 3, now)
     assert missing.value.status == 404
-    assert _with_participant(pid, lambda s, p: save_trial(s, p, d, 0, answers, 10, utcnow()))[0] == "saved"
-    again = _with_participant(pid, lambda s, p: save_trial(s, p, d, 0, answers, 99, utcnow()))
+    _played(study, pid, 0, now - timedelta(seconds=5))
+    assert _save(study, pid, 0, 3, now)[0] == "saved"
+    again = _with_participant(
+        pid, lambda s, p: save_trial(s, p, study, 0, _answers(3, d.question_ids), 99, now)
+    )
     assert again == ("already_saved", Step("trial", trial_index=1))
     with pytest.raises(ParticipantError) as changed:
-        _with_participant(pid, lambda s, p: save_trial(s, p, d, 0, _answers(5, d.question_ids), 10, utcnow()))
-    assert (changed.value.status, changed.value.key) == (409, "conflict")
+        _save(study, pid, 0, 5, now)
+    assert (changed.value.status, changed.value.key) == (409, "answer_changed")
 
 
-def test_a_failed_attention_check_excludes_and_expiry_is_by_the_reservation(started):
+def test_a_failed_attention_check_screens_out_and_expiry_is_by_the_reservation(started):
     study, pid = started
     d = study.definition
     check = d.attention_checks[0]
+    assert check.kind == "page"
+    now = utcnow()
 
     def to_the_check(s, p):
-        p.sound_check_passed_at = utcnow()
-        for index in range(check.after_n_trials):
-            save_trial(s, p, d, index, _answers(4, d.question_ids), 10, utcnow())
-        return next_step(s, p, d)
+        p.sound_check_passed_at = now
+        return p.id
 
-    assert _with_participant(pid, to_the_check) == Step("check", check_id=check.id)
+    _with_participant(pid, to_the_check)
+    for index in range(check.after_n_trials):
+        _played(study, pid, index, now - timedelta(seconds=10))
+        _save(study, pid, index, 4, now)
+    assert _with_participant(pid, lambda s, p: next_step(s, p, d)) == Step("check", check_id=check.id)
     wrong = check.answer % d.scale_max + 1
-    _with_participant(pid, lambda s, p: save_attention_check(s, p, d, check.id, wrong, utcnow()))
+    after = _with_participant(pid, lambda s, p: save_attention_check(s, p, d, check.id, wrong, now))
+    assert after == Step("end")
     excluded = _with_participant(
-        pid, lambda s, p: (p.excluded, p.failed_attention_checks, p.exclusion_reason)
+        pid, lambda s, p: (p.status, p.excluded, p.failed_attention_checks, p.exclusion_reason)
     )
     assert excluded == (
+        "screened_out",
         True,
         1,
         f"failed 1 attention check(s), more than {d.max_failed_attention_checks} allowed",
     )
-    with pytest.raises(ParticipantError) as twice:
-        _with_participant(pid, lambda s, p: save_attention_check(s, p, d, check.id, check.answer, utcnow()))
-    assert twice.value.key == "out_of_order"
-    reserved_until = _with_participant(pid, lambda s, p: p.reserved_until)
-    now = utcnow()
-    assert not _with_participant(pid, lambda s, p: is_expired(p, now))
-    later = now + timedelta(minutes=d.reservation_minutes + 1)
-    assert _with_participant(pid, lambda s, p: is_expired(p, later)), reserved_until
+    # the same answer again answers as the first did; another is refused
+    assert _with_participant(pid, lambda s, p: save_attention_check(s, p, d, check.id, wrong, now)) == Step(
+        "end"
+    )
+    with pytest.raises(ParticipantError) as changed:
+        _with_participant(pid, lambda s, p: save_attention_check(s, p, d, check.id, check.answer, now))
+    assert changed.value.key == "answer_changed"
+    assert not _with_participant(pid, lambda s, p: is_expired(p, now + timedelta(days=1)))  # it ended
+    other = start_participant(study, language="ja")
+    later = utcnow() + timedelta(minutes=d.reservation_minutes + 1)
+    assert not _with_participant(other, lambda s, p: is_expired(p, utcnow()))
+    assert _with_participant(other, lambda s, p: is_expired(p, later))

@@ -32,9 +32,10 @@ def _conditions_by_trial(app, public_id: str) -> dict[int, dict[str, str]]:
 
 
 @pytest.mark.slow  # stimulus_set trains a small model first (tests/conftest.py)
-def test_generated_stimuli_run_through_the_study_into_the_report(stimulus_set, tmp_path):
-    folder, manifest = stimulus_set
-    app = make_app(f"sqlite:///{tmp_path / 'study.db'}", folder)  # load-stimuli re-verifies every sha256
+def test_generated_stimuli_run_through_the_study_into_the_report(stimulus_set, demo_stimuli, tmp_path):
+    manifest = stimulus_set[1]
+    # the generator's folder with the checks' clips beside it; load-stimuli re-verifies every sha256
+    app = make_app(f"sqlite:///{tmp_path / 'study.db'}", demo_stimuli)
     rng = np.random.default_rng(0)
     for p in range(N_PARTICIPANTS):
         walker = Walker(app, PROLIFIC_PID=f"pid{p:03d}", STUDY_ID="s", SESSION_ID=f"sess{p}")

@@ -1,10 +1,12 @@
 """The participant routes through Flask's test client, on SQLite and PostgreSQL: the whole flow, every bad
 input refused with a clear 4xx and the database unchanged, idempotent saving, resuming, expiry and media
-ownership.
+ownership. Listening, the checks, recruitment and repeated forms have their own files (test_listening.py,
+test_checks.py, test_recruitment.py, test_repeated_forms.py).
 """
 
 from __future__ import annotations
 
+import re
 from datetime import timedelta
 
 import pytest
@@ -17,14 +19,15 @@ import study.participant as participant
 from study import create_app
 from study.db import get_session, write_transaction
 from study.models import Event, Participant, Rating, Study, Trial, TrialSlot, utcnow
-from study.testing import csrf_from
+from study.testing import COMPLETION_CODE, SCREENED_OUT_CODE, csrf_from
 
 
-def _at_first_trial(app, **params) -> Walker:
+def _at_first_trial(app, *, listen: bool = True, **params) -> Walker:
+    """A participant past the sound check, at trial 0 (played to the end unless `listen` is False)."""
     w = Walker(app, **params)
     assert w.start() == "/p/"
     assert w.client.get("/p/").headers["Location"] == "/p/instructions"
-    assert w.pass_sound_check() == "/p/trial/0"
+    assert w.pass_sound_check(listen=listen) == "/p/trial/0"
     return w
 
 
@@ -33,9 +36,10 @@ def test_whole_flow_stores_135_answers_and_shows_the_code(app):
     assert w.complete(rating=5) == "/p/end"
     end = w.client.get("/p/end")
     assert end.status_code == 200
-    assert "GESTURE-BILSTM-2017" in end.text
+    assert COMPLETION_CODE in end.text and SCREENED_OUT_CODE not in end.text
     counts = row_counts(app)
-    assert counts["ratings"] == 135 and counts["submitted"] == 15 and counts["attention"] == 2
+    # 15 rating trials and 2 in-trial checks (their 9 answers each are scored, never exported)
+    assert counts["ratings"] == 17 * 9 and counts["submitted"] == 17 and counts["attention"] == 3
     p = w.participant()
     assert p.status == "completed" and not p.excluded and p.completed_at is not None
 
@@ -45,15 +49,16 @@ def test_trial_page_follows_the_contract_and_hides_conditions(app):
     page = w.client.get("/p/trial/0")
     html = page.text
     assert html.count('<canvas id="stage"') == 1
-    assert '<script type="importmap">' in html and "/vendor/three/build/three.module.js" in html
-    assert html.count('<input type="radio"') == 3 * 3 * 7
-    assert html.count("disabled>") == 63 + 1  # every radio and the submit button start disabled
+    assert '<script type="importmap">' in html and "/vendor/three/" in html
+    radios = re.findall(r'<input type="radio"[^>]*>', html)
+    assert len(radios) == 3 * 3 * 7 and all("disabled" in r for r in radios)  # locked until the clip ended
+    assert re.search(r'<button[^>]*id="submit"[^>]*disabled', html)
     for condition in ("original", "predicted", "mismatched", "utt_0"):
         assert condition not in html, f"{condition!r} appears in the participant's trial page"
     config = w.open_trial(0)
     assert set(config) == {
         "trial_index", "n_trials", "audio_url", "motion_urls", "prefetch", "submit_url", "events_url",
-        "csrf_token", "lang", "text", "limits",
+        "csrf_token", "lang", "text", "phrases", "limits",
     }  # fmt: skip
     # the limits the server enforces on the events, from their one definition (study/payload.py)
     assert config["limits"] == {
@@ -67,7 +72,7 @@ def test_trial_page_follows_the_contract_and_hides_conditions(app):
                                    "answer_all", "audio_blocked", "load_failed"}  # fmt: skip
     motion = w.client.get(config["motion_urls"][1])
     assert motion.status_code == 200 and motion.text.startswith("HIERARCHY")
-    assert motion.headers["Cache-Control"] == "private, max-age=3600"
+    assert motion.headers["Cache-Control"].startswith("private, max-age=3600")
     assert "ETag" not in motion.headers and "Last-Modified" not in motion.headers
     audio = w.client.get(config["audio_url"])
     assert audio.status_code == 200 and audio.mimetype == "audio/wav" and audio.data[:4] == b"RIFF"
@@ -82,7 +87,7 @@ def test_first_save_then_identical_resubmission_changes_nothing(app):
     assert again.status_code == 200 and again.json == {"status": "already_saved", "next_url": "/p/trial/1"}
     assert row_counts(app) == before
     differing = w.submit(0, {"answers": answers(4), "response_time_ms": 1234})
-    assert differing.status_code == 409 and "error" in differing.json
+    assert differing.status_code == 409 and differing.json["code"] == "answer_changed"
     assert row_counts(app) == before
     with app.app_context():
         stored = get_session().scalars(select(Rating.rating)).all()
@@ -107,13 +112,20 @@ BAD_BODIES = {
     "extra question": _with("left", "Q4", 4),
     "missing position": {
         "answers": {"left": answers(4)["left"], "centre": answers(4)["centre"]},
-        "response_time_ms": 1,
+        "response_time_ms": 1000,
     },
-    "extra position": {"answers": answers(4) | {"top": {"Q1": 4, "Q2": 4, "Q3": 4}}, "response_time_ms": 1},
-    "extra top-level key": {"answers": answers(4), "response_time_ms": 1, "condition": "original"},
+    "extra position": {
+        "answers": answers(4) | {"top": {"Q1": 4, "Q2": 4, "Q3": 4}},
+        "response_time_ms": 1000,
+    },
+    "extra top-level key": {"answers": answers(4), "response_time_ms": 1000, "condition": "original"},
     "missing response time": {"answers": answers(4)},
     "negative response time": {"answers": answers(4), "response_time_ms": -5},
-    "answers not an object": {"answers": [4, 4, 4], "response_time_ms": 1},
+    "zero response time": {"answers": answers(4), "response_time_ms": 0},
+    "response time under 100 ms": {"answers": answers(4), "response_time_ms": 99},
+    "response time over a day": {"answers": answers(4), "response_time_ms": 86_400_001},
+    "response time a string": {"answers": answers(4), "response_time_ms": "1000"},
+    "answers not an object": {"answers": [4, 4, 4], "response_time_ms": 1000},
     "body a list": [1, 2, 3],
 }
 
@@ -138,7 +150,7 @@ def test_no_or_wrong_csrf_token_is_refused(app):
     w = _at_first_trial(app)
     before = row_counts(app)
     for token in (None, "not-a-token"):
-        r = w.submit(0, {"answers": answers(4), "response_time_ms": 1}, token=token)
+        r = w.submit(0, {"answers": answers(4), "response_time_ms": 1000}, token=token)
         assert r.status_code == 400 and "CSRF" in r.json["detail"]
     consent = w.client.post("/consent", data={"consent": "yes", "screen_width": 1280, "screen_height": 800})
     assert consent.status_code == 400
@@ -148,9 +160,9 @@ def test_no_or_wrong_csrf_token_is_refused(app):
 def test_trial_out_of_order_is_refused(app):
     w = _at_first_trial(app)
     before = row_counts(app)
-    ahead = w.submit(3, {"answers": answers(4), "response_time_ms": 1})
+    ahead = w.submit(3, {"answers": answers(4), "response_time_ms": 1000})
     assert ahead.status_code == 409 and "not the next step" in ahead.json["detail"]
-    beyond = w.submit(99, {"answers": answers(4), "response_time_ms": 1})
+    beyond = w.submit(99, {"answers": answers(4), "response_time_ms": 1000})
     assert beyond.status_code == 404
     assert row_counts(app) == before
     # a page of a later trial redirects to the current one
@@ -169,13 +181,13 @@ def test_another_participants_trial_and_files_are_out_of_reach(app):
     before = row_counts(app)
     r = stranger.post(
         "/p/trial/0",
-        json={"answers": answers(4), "response_time_ms": 1},
+        json={"answers": answers(4), "response_time_ms": 1000},
         headers={"X-CSRFToken": alice_config["csrf_token"]},
     )
     assert r.status_code == 400  # Alice's token is bound to Alice's session
     assert row_counts(app) == before
     # Bob saving his trial 0 leaves Alice's trial 0 unanswered
-    assert bob.submit(0, {"answers": answers(7), "response_time_ms": 1}).status_code == 200
+    assert bob.submit(0, {"answers": answers(7), "response_time_ms": 1000}).status_code == 200
     with app.app_context():
         s = get_session()
         alice_trial = s.scalars(
@@ -199,7 +211,7 @@ def test_expired_reservation_is_refused_and_frees_the_list(app):
     assert page.status_code == 410 and 'data-error="expired"' in page.text
     r = w.client.post(
         "/p/trial/0",
-        json={"answers": answers(4), "response_time_ms": 1},
+        json={"answers": answers(4), "response_time_ms": 1000},
         headers={"X-CSRFToken": _signed(app, w)},
     )
     assert r.status_code == 410 and "error" in r.json
@@ -222,7 +234,7 @@ def _signed(app, walker: Walker) -> str:
 def test_reload_and_second_tab_resume_at_the_first_unanswered_trial(app):
     w = _at_first_trial(app)
     for i in range(3):
-        assert w.submit(i, {"answers": answers(2), "response_time_ms": 10}).status_code == 200
+        assert w.submit(i, {"answers": answers(2), "response_time_ms": 1500}).status_code == 200
     assert w.client.get("/p/").headers["Location"] == "/p/trial/3"
     assert w.client.get("/").headers["Location"] == "/p/"
     tab = app.test_client()
@@ -234,18 +246,24 @@ def test_reload_and_second_tab_resume_at_the_first_unanswered_trial(app):
     assert tab.get("/p/trial/3").status_code == 200
 
 
-def test_attention_check_comes_after_five_trials_and_failing_excludes(app):
+def test_instructed_answer_page_comes_after_five_trials_and_failing_it_ends_the_study(app):
     w = _at_first_trial(app)
     for i in range(5):
-        r = w.submit(i, {"answers": answers(4), "response_time_ms": 10})
+        r = w.submit(i, {"answers": answers(4), "response_time_ms": 1500})
     assert r.json["next_url"] == "/p/check/AC1"
     assert w.client.get("/p/trial/5").headers["Location"] == "/p/check/AC1"
     bad = w.client.post("/p/check/AC1", data={"csrf_token": w.token(), "answer": "9"})
     assert bad.status_code == 400
-    assert w.answer_check("AC1", 7) == "/p/trial/5"
-    assert w.complete(checks={"AC2": 6}) == "/p/end"
+    assert row_counts(app)["attention"] == 0
+    # one failed check excludes (paper.json allows 0): the participation ends there, screened out
+    assert w.answer_check("AC1", 7) == "/p/end"
     p = w.participant()
-    assert p.excluded and p.failed_attention_checks == 1 and "attention" in p.exclusion_reason
+    assert p.excluded and p.status == "screened_out" and p.failed_attention_checks == 1
+    assert p.exclusion_reason == "failed 1 attention check(s), more than 0 allowed"
+    for page in ("/p/", "/p/trial/5", "/p/check/AC1", "/p/instructions"):
+        assert w.client.get(page).headers["Location"] == "/p/end", page
+    end = w.client.get("/p/end")
+    assert SCREENED_OUT_CODE in end.text and COMPLETION_CODE not in end.text
 
 
 def test_consent_requires_the_box_and_a_large_enough_window(app):
@@ -262,18 +280,20 @@ def test_consent_requires_the_box_and_a_large_enough_window(app):
     assert row_counts(app)["participants"] == 0
 
 
-def test_sound_check_needs_the_right_count_and_draws_a_new_one(app):
+def test_sound_check_needs_the_spoken_number_and_draws_a_new_one(app):
     w = Walker(app)
     w.start()
-    page = w.client.get("/p/instructions")
-    beeps = w.participant().sound_check_beeps
+    number = w.participant().sound_check_number
+    assert len(number) == 3 and number.isdecimal() and number[0] != "0"
     wav = w.client.get("/p/sound-check.wav")
     assert wav.status_code == 200 and wav.data[:4] == b"RIFF"
-    wrong = w.client.post(
-        "/p/instructions", data={"csrf_token": csrf_from(page.text), "beeps": str(beeps + 1)}
-    )
-    assert wrong.status_code == 400
-    assert w.participant().sound_check_passed_at is None and w.participant().sound_check_attempts == 1
+    assert wav.headers["Cache-Control"].startswith("no-store")
+    wrong = f"{(int(number) + 1) % 900 + 100}"
+    r = w.client.post("/p/instructions", data=w.sound_form(wrong))
+    assert r.status_code == 400 and "2" in r.text
+    p = w.participant()
+    assert p.sound_check_passed_at is None and p.sound_check_attempts == 1 and p.status == "active"
+    assert p.sound_check_log == [{"answer": wrong, "correct": False}]
     assert w.client.get("/p/trial/0").headers["Location"] == "/p/instructions"
     assert w.pass_sound_check() == "/p/trial/0"
 
@@ -281,7 +301,7 @@ def test_sound_check_needs_the_right_count_and_draws_a_new_one(app):
 def test_prolific_id_takes_part_once_and_resumes_its_own_session(app):
     ids = {"PROLIFIC_PID": "5f1a2b3c", "STUDY_ID": "st", "SESSION_ID": "se1"}
     first = _at_first_trial(app, **ids)
-    assert first.submit(0, {"answers": answers(4), "response_time_ms": 1}).status_code == 200
+    assert first.submit(0, {"answers": answers(4), "response_time_ms": 1000}).status_code == 200
     # the same person on another device: same ids -> their own session, at their next trial
     again = app.test_client()
     r = again.get("/", query_string=ids)
@@ -317,8 +337,8 @@ def test_a_retried_consent_resumes_the_participant_it_started(app):
 
 
 def test_events_are_logged_with_header_or_body_token(app):
-    w = _at_first_trial(app)
-    config = w.open_trial(0)
+    w = _at_first_trial(app, listen=False)
+    config = w.open_trial(0, listen=False)
     events = [
         {"type": "play", "t_client_ms": 12.5, "audio_time_s": 0.0},
         {"type": "ended", "t_client_ms": 2900.0, "audio_time_s": 2.0},
@@ -351,8 +371,8 @@ def test_events_are_logged_with_header_or_body_token(app):
 
 
 def test_the_event_limits_in_the_config_are_the_ones_enforced(app):
-    w = _at_first_trial(app)
-    config = w.open_trial(0)
+    w = _at_first_trial(app, listen=False)
+    config = w.open_trial(0, listen=False)
     limits, headers = config["limits"], {"X-CSRFToken": config["csrf_token"]}
     n = limits["max_events_per_batch"]
     batch = [
@@ -370,7 +390,8 @@ def test_media_tokens_are_opaque_and_unique(app):
     w = _at_first_trial(app)
     with app.app_context():
         tokens = get_session().scalars(select(TrialSlot.media_token)).all()
-    assert len(tokens) == 45 and len(set(tokens)) == 45
+    # 15 rating trials and 2 in-trial checks, 3 motions each
+    assert len(tokens) == 51 and len(set(tokens)) == 51
     assert all(len(tok) >= 24 for tok in tokens)
     assert w.client.get("/m/not-a-token").status_code == 404
 
@@ -440,12 +461,12 @@ def test_database_failure_on_save_is_a_503_to_retry_and_stores_nothing(app, monk
         raise OperationalError("INSERT INTO ratings", {}, Exception("database or disk is full"))
 
     monkeypatch.setattr(participant, "write_transaction", failing)
-    r = w.submit(0, {"answers": answers(5), "response_time_ms": 10})
+    r = w.submit(0, {"answers": answers(5), "response_time_ms": 1500})
     assert r.status_code == 503 and r.headers["Retry-After"] == "5"
     assert r.json["error"] and "disk" not in r.text and "INSERT" not in r.text
     assert row_counts(app) == before
     monkeypatch.setattr(participant, "write_transaction", real)
-    assert w.submit(0, {"answers": answers(5), "response_time_ms": 10}).json["status"] == "saved"
+    assert w.submit(0, {"answers": answers(5), "response_time_ms": 1500}).json["status"] == "saved"
 
 
 def test_session_cookie_is_secure_httponly_and_lax_outside_testing(tmp_path, monkeypatch):

@@ -1,7 +1,7 @@
 """Security of the study app on SQLite and PostgreSQL: the researcher side refuses missing or wrong
-credentials (compared in constant time), participant ids and media tokens cannot be guessed or borrowed, URL
-parameters are escaped, oversized and malformed bodies are refused, no path leaves the stimulus or three.js
-folders.
+credentials (compared in constant time; the login throttle is tests/study/test_hardening.py's),
+participant ids and media tokens cannot be guessed or borrowed, URL parameters are escaped, oversized and
+malformed bodies are refused, no path leaves the stimulus or three.js folders.
 """
 
 from __future__ import annotations
@@ -16,15 +16,16 @@ import pytest
 from flask import Flask, url_for
 from flask.sessions import SecureCookieSessionInterface
 from markupsafe import escape
-from sqlalchemy import select, update
+from sqlalchemy import func, select, update
 from studyflow import Walker, answers, row_counts
 
 import study.auth
+from study import create_app
 from study.auth import set_researcher_password
 from study.db import get_session, init_db, write_transaction
 from study.manifest import load_stimuli
 from study.models import Participant, Stimulus, Trial, TrialSlot
-from study.testing import RESEARCHER, csrf_from
+from study.testing import RESEARCHER, app_config, csrf_from
 
 XSS = '<script>alert("x")</script>"><img src=x onerror=alert(1)>'
 
@@ -35,10 +36,11 @@ def basic(user: str, password: str) -> dict[str, str]:
 
 
 def researcher_urls(app) -> list[tuple[str, str]]:
-    """(method, url) of every researcher route, with placeholder arguments."""
+    """(method, url) of every route behind the researcher login (not the login form itself), with placeholder
+    arguments."""
     out = []
     for rule in app.url_map.iter_rules():
-        if not rule.rule.startswith("/researcher"):
+        if not rule.rule.startswith("/researcher") or rule.endpoint.startswith("researcher_login."):
             continue
         url = re.sub(r"<int:[^>]+>", "1", rule.rule)
         url = re.sub(r"<(?:[^:>]+:)?[^>]+>", "x", url)
@@ -52,6 +54,9 @@ def url_for_endpoint(app, endpoint: str) -> str:
 
 
 def test_every_researcher_route_refuses_a_missing_or_wrong_credential(app):
+    # the same database, with limits high enough that these hundred wrong credentials are all checked
+    unlimited = {"LOGIN_LIMIT_PER_ADDRESS": "10000 per minute", "LOGIN_LIMIT_PER_ACCOUNT": "10000 per hour"}
+    app = create_app(app_config(app.config["DATABASE_URL"], **unlimited))
     client = app.test_client()
     urls = researcher_urls(app)
     csrf_exempt = {url_for_endpoint(app, "researcher.preview_events")}
@@ -59,20 +64,32 @@ def test_every_researcher_route_refuses_a_missing_or_wrong_credential(app):
     # a valid CSRF token of this browser, so that POSTs get past the CSRF check to the credential check
     entry = client.get("/")
     token = csrf_from(entry.text)
-    wrong = {
-        "none": {},
+    wrong_basic = {
         "wrong password": basic(RESEARCHER[0], "not-the-password"),
         "wrong user": basic("admin", RESEARCHER[1]),
         "empty": basic("", ""),
+    }
+    no_credential = {
+        "none": {},
         "not basic": {"Authorization": f"Bearer {RESEARCHER[1]}"},
         "garbage": {"Authorization": "Basic !!!notbase64"},
     }
+    wrong = wrong_basic | no_credential
     for method, url in urls:
         for name, headers in wrong.items():
             r = client.open(url, method=method, headers=headers | {"X-CSRFToken": token}, json={})
             assert r.status_code == 401, (method, url, name, r.status_code)
-            assert r.headers["WWW-Authenticate"].startswith("Basic"), (method, url, name)
+            # a Basic challenge only to a client that sent Basic: a browser would offer its own dialog
+            challenge = r.headers["WWW-Authenticate"]
+            assert challenge.startswith("Basic") == (name in wrong_basic), (method, url, name, challenge)
             assert "participant" not in r.text.lower(), (method, url, name)
+            if method == "GET":  # a browser without a credential is sent to the login form instead
+                r = client.open(url, method=method, headers=headers | {"Accept": "text/html"})
+                if name in no_credential:
+                    assert r.status_code == 302, (method, url, name, r.status_code)
+                    assert r.headers["Location"].startswith("/researcher/login?next=")
+                else:
+                    assert r.status_code == 401, (method, url, name, r.status_code)
             if method == "POST":
                 # without the token the CSRF check refuses it first (400), except on the route exempt from it
                 # (the preview's events, sent by sendBeacon), which the credential check refuses (401)
@@ -83,6 +100,7 @@ def test_every_researcher_route_refuses_a_missing_or_wrong_credential(app):
     assert ok.status_code == 200
     export = client.get("/researcher/export.csv", headers=basic(*RESEARCHER))
     assert export.status_code == 200 and export.text.startswith("participant_id,")
+    app.extensions["study_db"].engine.dispose()
 
 
 def test_credentials_are_compared_in_constant_time(app, monkeypatch):
@@ -348,7 +366,12 @@ def test_submissions_touch_only_the_sessions_own_trials(app):
     body = {"answers": answers(6), "response_time_ms": 900}
     config_b = b.open_trial(0)
     before = row_counts(app)
-    for index in (-1, 15, 10**6):  # -1 matches no route; 15 and beyond are no trial of B's
+    with app.app_context():  # B's pages: the rating trials, then a page per in-trial check
+        b_pk = get_session().scalar(select(Participant.id).where(Participant.public_id == b.public_id()))
+        n_pages = get_session().scalar(
+            select(func.count()).select_from(Trial).where(Trial.participant_pk == b_pk)
+        )
+    for index in (-1, n_pages, 10**6):  # -1 matches no route; n_pages and beyond are no page of B's
         r = b.client.post(f"/p/trial/{index}", json=body, headers={"X-CSRFToken": config_b["csrf_token"]})
         assert r.status_code == 404, (index, r.status_code)
     assert row_counts(app) == before

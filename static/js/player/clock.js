@@ -28,10 +28,9 @@ export class AudioClock {
     this.onended = () => {};
   }
 
-  async load(url) {
-    const response = await fetch(url, { credentials: 'same-origin' });
-    if (!response.ok) throw new Error(`audio: HTTP ${response.status}`);
-    this.buffer = await this.ctx.decodeAudioData(await response.arrayBuffer());
+  /** Decode the speech (the bytes of its file, fetched by the page); resolves to its duration in seconds. */
+  async load(bytes) {
+    this.buffer = await this.ctx.decodeAudioData(bytes);
     return this.buffer.duration;
   }
 

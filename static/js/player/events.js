@@ -1,12 +1,16 @@
 // The playback event log of one trial page: play, pause, ended, replay, visibility changes and load errors with
 // performance.now() and the audio time, batched to the trial's events URL, retried on network errors and 5xx,
-// and sent with sendBeacon when the page goes away. The event types and the batch size are the server's, from
-// the page's config (`limits`); there is no copy of them here. No dependencies.
+// and sent with sendBeacon when the page goes away. The starts and ends of playback leave at once: the server
+// times the listening by their arrival, and accepts the answers only once both are in. The event types and the
+// batch size are the server's, from the page's config (`limits`); there is no copy of them here. No
+// dependencies.
 
 const EVENT_FLUSH_MS = 2000; // a lone event waits at most this long for company
 const EVENT_BATCH = 8; // this many queued events are sent at once
 const RETRY_FIRST_MS = 1000;
 const RETRY_MAX_MS = 30000;
+// Sent without waiting for company: the server measures the time between a play and its end as they arrive.
+const URGENT_TYPES = new Set(['play', 'replay', 'ended']);
 
 /**
  * The limits the server enforces on event batches, checked: {eventTypes: Set, maxPerBatch}.
@@ -46,15 +50,37 @@ export class EventLog {
       throw new Error(`event type "${type}" is not one the server takes: ${[...this.eventTypes].join(', ')}`);
     }
     this.queue.push({ type, t_client_ms: Math.round(performance.now() * 10) / 10, audio_time_s: audioTimeS });
-    if (this.queue.length >= Math.min(EVENT_BATCH, this.maxPerBatch)) this.flush();
+    if (URGENT_TYPES.has(type) || this.queue.length >= Math.min(EVENT_BATCH, this.maxPerBatch)) this.flush();
     else if (this.timer === null) this.timer = setTimeout(() => this.flush(), EVENT_FLUSH_MS);
   }
 
-  async flush() {
+  /**
+   * Until every queued event has been delivered (or refused with a 4xx), at most `timeoutMs`: the answers are
+   * sent after the events that make them acceptable. Resolves to whether the queue is empty.
+   */
+  async drain(timeoutMs) {
+    const deadline = performance.now() + timeoutMs;
+    while ((this.queue.length > 0 || this.inFlight) && performance.now() < deadline) {
+      if (this.inFlight) await this.sending;
+      else await this.flush();
+      if (this.queue.length > 0 && !this.inFlight) {
+        // Delivery failed and waits for its retry: wait with it, within the deadline.
+        const waitMs = Math.min(this.retryMs, Math.max(0, deadline - performance.now()));
+        await new Promise((resolve) => setTimeout(resolve, waitMs));
+      }
+    }
+    return this.queue.length === 0 && !this.inFlight;
+  }
+
+  flush() {
     clearTimeout(this.timer);
     this.timer = null;
-    if (this.inFlight || this.queue.length === 0) return;
-    const batch = this.queue.splice(0, this.maxPerBatch);
+    if (this.inFlight || this.queue.length === 0) return this.sending ?? Promise.resolve();
+    this.sending = this.send(this.queue.splice(0, this.maxPerBatch));
+    return this.sending;
+  }
+
+  async send(batch) {
     this.inFlight = true;
     try {
       const response = await fetch(this.url, {

@@ -1,20 +1,22 @@
 // The ratings of one trial page: the native radio groups under the characters, locked until the first playback
 // has reached its end (the page calls `unlock()`), checked for unanswered groups on submit, and posted to the
-// trial's submit URL with retries while the answers stay on screen. No dependencies.
+// trial's submit URL with retries while the answers stay on screen. Its messages go to the line beside the
+// submit button. No imports: the page hands it the texts (text.js's Texts).
 
 const SUBMIT_RETRY_MS = [1000, 2000, 4000, 8000, 16000]; // then every 16 s until the server answers
 
 const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
 
-/** The server's message from a refusal ({"error": ...}), or the status line when the body says nothing. */
-async function errorMessage(response) {
+/** The server's refusal ({"error": message, "code": key}) as {message, code}; the status line when the body
+ * says nothing. */
+async function refusal(response) {
   try {
     const body = await response.json();
-    if (typeof body.error === 'string') return body.error;
+    if (typeof body.error === 'string') return { message: body.error, code: body.code ?? null };
   } catch {
     // not JSON: fall through to the status line
   }
-  return `HTTP ${response.status}`;
+  return { message: `HTTP ${response.status}`, code: null };
 }
 
 /** The radio groups (`fieldset.rating` with data-position and data-question) under `root`. */
@@ -56,20 +58,23 @@ export class RatingForm {
 }
 
 /**
- * The form, its submit button and the status line's part in them. Posts {answers, response_time_ms} (time from
+ * The form, its submit button and the message line beside it. Posts {answers, response_time_ms} (time from
  * the end of the first complete playback) with the CSRF token; network errors, 5xx and replies cut short are
- * retried with backoff, a 4xx shows the server's message and unlocks the answers, success goes to next_url.
- * `onSending` runs before the first attempt and `onSaved` before leaving the page (the page flushes its events).
+ * retried with backoff, a 4xx shows the server's message (e.g. that the trial was not listened to) and unlocks
+ * the answers, success goes to next_url. `onSending` is awaited before the first attempt (the page delivers its
+ * playback events, which the server checks the answers against), `onRefused(code)` hears the key of a refusal
+ * and `onSaved` runs before leaving the page.
  */
 export class RatingPanel {
-  constructor({ root, submitButton, status, text, submitUrl, csrfToken, onSending, onSaved }) {
+  constructor({ root, submitButton, status, texts, submitUrl, csrfToken, onSending, onRefused, onSaved }) {
     this.form = new RatingForm(root);
     this.submitButton = submitButton;
     this.status = status;
-    this.text = text;
+    this.texts = texts;
     this.submitUrl = submitUrl;
     this.csrfToken = csrfToken;
     this.onSending = onSending;
+    this.onRefused = onRefused;
     this.onSaved = onSaved;
     this.firstEndMs = null;
     this.saving = false;
@@ -79,17 +84,17 @@ export class RatingPanel {
       // The request to answer everything has done its job once nothing is left unanswered.
       if (
         event.target.closest('fieldset.rating') &&
-        status.textContent === text.answer_all &&
+        texts.shows(status, 'answer_all') &&
         !this.form.firstUnanswered()
       ) {
-        this.say('');
+        this.status.textContent = '';
       }
     });
     submitButton.addEventListener('click', () => this.submit());
   }
 
-  say(message) {
-    this.status.textContent = message;
+  say(key) {
+    this.texts.show(this.status, key);
   }
 
   /** Whether the first playback has reached its end (the answers are open from then on). */
@@ -110,7 +115,7 @@ export class RatingPanel {
     const missing = this.form.firstUnanswered();
     if (missing !== null) {
       this.form.markUnanswered();
-      this.say(this.text.answer_all);
+      this.say('answer_all');
       missing.querySelector('input').focus();
       return;
     }
@@ -122,8 +127,8 @@ export class RatingPanel {
     // The answers stay on screen but cannot change while they are being saved.
     this.form.setDisabled(true);
     this.submitButton.setAttribute('aria-disabled', 'true');
-    this.say(this.text.saving);
-    this.onSending();
+    this.say('saving');
+    await this.onSending();
     for (let attempt = 0; ; attempt += 1) {
       let response = null;
       try {
@@ -147,13 +152,15 @@ export class RatingPanel {
         response = null;
       }
       if (response !== null && response.status < 500) {
-        this.say(await errorMessage(response));
+        const { message, code } = await refusal(response);
+        this.status.textContent = message;
         this.form.setDisabled(false);
         this.submitButton.setAttribute('aria-disabled', 'false');
         this.saving = false;
+        this.onRefused(code);
         return;
       }
-      this.say(this.text.save_failed_retrying);
+      this.say('save_failed_retrying');
       await sleep(SUBMIT_RETRY_MS[Math.min(attempt, SUBMIT_RETRY_MS.length - 1)]);
     }
   }

@@ -1,40 +1,33 @@
 // The stage: one WebGL canvas with three viewports (left, centre, right), one scene, camera and AnimationMixer
-// per character, drawn as cylinders along the bones. Takes parsed motions (bvh.js); the page sets every mixer to
-// the audio clock's time (clock.js) and asks for a frame. Depends on three.js alone.
+// per character; how a character is drawn is humanoid.js's (or figure.js's sticks). Takes parsed motions
+// (bvh.js); the page sets every mixer to the audio clock's time (clock.js) and asks for a frame. Depends on
+// three.js alone.
 import * as THREE from 'three';
 
 import { MotionError } from './bvh.js';
+import { StickFigure } from './figure.js';
+import { HumanoidFigure } from './humanoid.js';
 
 /** The characters' places on the stage, in viewport order; the page's rating groups carry the same names. */
 export const POSITIONS = ['left', 'centre', 'right'];
+/** How a character can be drawn (the page config's `figure`): a humanoid body, or the ball-and-stick view. */
+export const FIGURES = ['humanoid', 'sticks'];
 
 const STAGE_STYLE = {
   background: 0xe4e4e2,
   gutter: 0xf7f7f5,
-  figure: 0x46627f,
   grid: 0xbdbdb9,
   fovDeg: 30,
   margin: 1.12, // room around the motion's bounding box
-  boneRadiusPerHeight: 0.012,
-  headRadiusPerHeight: 0.05,
-  gutterCssPx: 6,
+  gutterCssPx: 6, // the page's --stage-gutter (static/css/trial.css): the rating columns sit under the viewports
 };
 
-// Reused every frame for every bone, so drawing allocates nothing.
-const SCRATCH = {
-  a: new THREE.Vector3(),
-  b: new THREE.Vector3(),
-  up: new THREE.Vector3(0, 1, 0),
-  dir: new THREE.Vector3(),
-  q: new THREE.Quaternion(),
-  s: new THREE.Vector3(),
-  m: new THREE.Matrix4(),
-  size: new THREE.Vector2(),
-};
+const SCRATCH_SIZE = new THREE.Vector2();
 
-/** One character: its bones, mixer and the instanced meshes that draw it as capsule-like bones. */
+/** One character: its scene, camera and mixer, and the figure that draws its skeleton (humanoid.js, figure.js). */
 export class Character {
-  constructor(motion) {
+  constructor(motion, { figure = FIGURES[0] } = {}) {
+    if (!FIGURES.includes(figure)) throw new RangeError(`figure "${figure}": the player draws ${FIGURES.join(' or ')}`);
     this.motion = motion;
     this.scene = new THREE.Scene();
     this.scene.background = new THREE.Color(STAGE_STYLE.background);
@@ -49,9 +42,13 @@ export class Character {
     this.action.setLoop(THREE.LoopOnce, 1);
     this.action.clampWhenFinished = true;
     this.action.play();
-    // Segments parent -> child for every bone whose parent is a bone too.
-    this.segments = motion.bones.filter((bone) => bone.parent?.isBone).map((bone) => [bone.parent, bone]);
     this.camera = new THREE.PerspectiveCamera(STAGE_STYLE.fovDeg, 0.75, 0.01, 1e5);
+    // The humanoid is shaped from the skeleton in its first pose; the sticks wait for the common height (build).
+    this.figure = null;
+    if (figure === 'humanoid') {
+      this.setTime(0);
+      this.figure = new HumanoidFigure(motion);
+    }
   }
 
   /** Pose every bone at audio time t (seconds); the action is un-paused first because LoopOnce pauses at its end. */
@@ -62,7 +59,7 @@ export class Character {
     this.root.updateMatrixWorld(true);
   }
 
-  /** Bounding box of all joints over the whole clip, sampled at up to 90 poses. */
+  /** Bounding box of all joints (and of the body, for the humanoid) over the whole clip, at up to 90 poses. */
   measure() {
     const box = new THREE.Box3();
     const point = new THREE.Vector3();
@@ -70,32 +67,19 @@ export class Character {
     for (let s = 0; s < nSamples; s += 1) {
       this.setTime(nSamples === 1 ? 0 : (s / (nSamples - 1)) * this.motion.durationS);
       for (const bone of this.motion.bones) box.expandByPoint(point.setFromMatrixPosition(bone.matrixWorld));
+      if (this.figure !== null) {
+        this.figure.update();
+        this.figure.expandBox(box);
+      }
     }
     this.setTime(0);
     return box;
   }
 
-  /** Build the meshes once the common figure size (height in BVH units) is known. */
+  /** Build the figure and the floor once the common figure size (height in BVH units) is known. */
   build(box, heightUnits) {
-    const radius = heightUnits * STAGE_STYLE.boneRadiusPerHeight;
-    const material = new THREE.MeshStandardMaterial({ color: STAGE_STYLE.figure, roughness: 0.55, metalness: 0.05 });
-    this.sticks = new THREE.InstancedMesh(new THREE.CylinderGeometry(1, 1, 1, 12), material, this.segments.length);
-    this.joints = new THREE.InstancedMesh(new THREE.SphereGeometry(1, 16, 12), material, this.motion.bones.length);
-    this.sticks.frustumCulled = false;
-    this.joints.frustumCulled = false;
-    // A stick figure reads as a person once it has a head: a sphere on the head bone, if the skeleton names one.
-    const head = this.motion.bones.find((bone) => /head/i.test(bone.name) && bone.parent?.isBone);
-    if (head !== undefined) {
-      const tip = head.children.find((child) => child.isBone) ?? null;
-      // Big enough to cover the head bone itself, so its end joint does not poke out.
-      const tipLength = tip === null ? 0 : tip.position.length();
-      const headRadius = Math.max(heightUnits * STAGE_STYLE.headRadiusPerHeight, tipLength * 0.6);
-      this.head = { bone: head, tip };
-      this.headMesh = new THREE.Mesh(new THREE.SphereGeometry(headRadius, 24, 16), material);
-      this.scene.add(this.headMesh);
-    }
-    this.radius = radius;
-    this.scene.add(this.sticks, this.joints);
+    if (this.figure === null) this.figure = new StickFigure(this.motion, heightUnits);
+    this.scene.add(this.figure.object);
     const size = box.getSize(new THREE.Vector3());
     const grid = new THREE.GridHelper(heightUnits * 4, 16, STAGE_STYLE.grid, STAGE_STYLE.grid);
     const centre = box.getCenter(new THREE.Vector3());
@@ -120,44 +104,15 @@ export class Character {
     this.camera.lookAt(target);
     this.camera.updateProjectionMatrix();
   }
-
-  /** Copy the current pose (world matrices already updated by setTime) into the instance matrices. */
-  updateMeshes() {
-    const { a, b, up, dir, q, s, m } = SCRATCH;
-    this.segments.forEach(([parent, child], k) => {
-      a.setFromMatrixPosition(parent.matrixWorld);
-      b.setFromMatrixPosition(child.matrixWorld);
-      dir.subVectors(b, a);
-      const length = dir.length();
-      if (length > 0) q.setFromUnitVectors(up, dir.divideScalar(length));
-      s.set(this.radius, length, this.radius);
-      m.compose(a.add(b).multiplyScalar(0.5), q, s);
-      this.sticks.setMatrixAt(k, m);
-    });
-    q.identity();
-    s.setScalar(this.radius * 1.45);
-    this.motion.bones.forEach((bone, k) => {
-      m.compose(a.setFromMatrixPosition(bone.matrixWorld), q, s);
-      this.joints.setMatrixAt(k, m);
-    });
-    this.sticks.instanceMatrix.needsUpdate = true;
-    this.joints.instanceMatrix.needsUpdate = true;
-    if (this.headMesh !== undefined) {
-      // Centred between the head joint and its end (or on the joint when the file gives no head end).
-      a.setFromMatrixPosition(this.head.bone.matrixWorld);
-      if (this.head.tip !== null) a.add(b.setFromMatrixPosition(this.head.tip.matrixWorld)).multiplyScalar(0.5);
-      this.headMesh.position.copy(a);
-    }
-  }
 }
 
-/** The one WebGL canvas holding three viewports (left, centre, right). */
+/** The one WebGL canvas holding a viewport per motion side by side (three on a trial: left, centre, right). */
 export class Stage {
-  constructor(canvas, motions) {
+  constructor(canvas, motions, { figure = FIGURES[0] } = {}) {
     this.canvas = canvas;
     this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
     this.renderer.setScissorTest(true);
-    this.characters = motions.map((motion) => new Character(motion));
+    this.characters = motions.map((motion) => new Character(motion, { figure }));
     const boxes = this.characters.map((character) => character.measure());
     const sizes = boxes.map((box) => box.getSize(new THREE.Vector3()));
     // A common scale for all three, so that no figure looks bigger or smaller than the others.
@@ -175,7 +130,8 @@ export class Stage {
     this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
     this.renderer.setSize(cssW, cssH, false);
     const gutter = STAGE_STYLE.gutterCssPx;
-    this.viewportW = (cssW - 2 * gutter) / 3;
+    const n = this.characters.length;
+    this.viewportW = (cssW - (n - 1) * gutter) / n;
     this.viewportH = cssH;
     for (const character of this.characters) character.frame(this.viewportW / cssH, this.heightUnits, this.widthUnits);
   }
@@ -186,13 +142,13 @@ export class Stage {
 
   render() {
     const gutter = STAGE_STYLE.gutterCssPx;
-    const full = this.renderer.getSize(SCRATCH.size);
+    const full = this.renderer.getSize(SCRATCH_SIZE);
     this.renderer.setScissor(0, 0, full.x, full.y);
     this.renderer.setClearColor(STAGE_STYLE.gutter);
     this.renderer.clear();
     this.characters.forEach((character, k) => {
       const x = k * (this.viewportW + gutter);
-      character.updateMeshes();
+      character.figure.update();
       this.renderer.setViewport(x, 0, this.viewportW, this.viewportH);
       this.renderer.setScissor(x, 0, this.viewportW, this.viewportH);
       this.renderer.render(character.scene, character.camera);
