@@ -20,6 +20,9 @@ from generator.errors import InputError
 
 log = logging.getLogger(__name__)
 
+# Most feature frames per stretch of `mfcc` (41 s at 100 fps): its STFT buffers are (n_fft / 2 + 1, stretch)
+MFCC_STRETCH_FRAMES = 4096
+
 # soundfile subtypes that are plain PCM or IEEE float samples inside a RIFF/WAVE container
 _PCM_SUBTYPES = frozenset({"PCM_U8", "PCM_S8", "PCM_16", "PCM_24", "PCM_32", "FLOAT", "DOUBLE"})
 
@@ -233,30 +236,40 @@ def n_frames_for_duration(duration_s: float, fps: float) -> int:
 
 
 def mfcc(audio: np.ndarray, cfg: FeatureConfig) -> np.ndarray:
-    """MFCC frames of mono audio at cfg.sr: (n_samples,) -> (T, n_mfcc) float32, T = n_feature_frames."""
+    """MFCC frames of mono audio at cfg.sr: (n_samples,) -> (T, n_mfcc) float32, T = n_feature_frames.
+
+    librosa.feature.mfcc(y=audio, center=True, ...) to float32 rounding, computed in stretches of
+    MFCC_STRETCH_FRAMES frames so that memory does not grow with the audio beyond the (n_mels, T) mel
+    spectrogram: each stretch's mel power spectrogram from its own samples (n_fft / 2 either side, zeros
+    beyond the audio as librosa's centring pads), then decibels and the DCT over the whole, since the
+    decibel floor (top_db) is relative to the whole spectrogram's peak.
+    """
     import librosa  # where it is used, as in resample()
 
     if audio.ndim != 1:
         raise AudioError(f"mfcc expects mono audio of shape (n_samples,), got shape {audio.shape}")
     if audio.size == 0:
         raise AudioError("mfcc: audio has 0 samples")
-    coeffs = librosa.feature.mfcc(
-        y=np.asarray(audio, dtype=np.float32),
-        sr=cfg.sr,
-        n_mfcc=cfg.n_mfcc,
-        n_fft=cfg.n_fft,
-        hop_length=cfg.hop_length,
-        win_length=cfg.win_length,
-        n_mels=cfg.n_mels,
-        fmin=cfg.fmin_hz,
-        fmax=cfg.fmax_hz,
-        center=True,
-    )  # (n_mfcc, T): librosa is channel-major; transposed once, here
-    features = np.ascontiguousarray(coeffs.T, dtype=np.float32)
-    expected = n_feature_frames(audio.size, cfg)
-    if features.shape[0] != expected:
-        raise AudioError(f"librosa gave {features.shape[0]} frames, the frame-count rule says {expected}")
-    return features
+    y = np.asarray(audio, dtype=np.float32)
+    n_frames, hop, n_fft = n_feature_frames(y.size, cfg), cfg.hop_length, cfg.n_fft
+    mel = np.empty((cfg.n_mels, n_frames), dtype=np.float32)
+    # stretches of equal size: BLAS computes a product only a few frames wide with another kernel, whose
+    # last bits differ from those of the whole spectrogram's product
+    size = math.ceil(n_frames / math.ceil(n_frames / MFCC_STRETCH_FRAMES))
+    for start in range(0, n_frames, size):
+        stop = min(n_frames, start + size)
+        # frame t covers samples t * hop - n_fft / 2 .. t * hop + n_fft / 2 (centred)
+        lo, hi = start * hop - n_fft // 2, (stop - 1) * hop - n_fft // 2 + n_fft
+        piece = np.zeros(hi - lo, dtype=np.float32)
+        a, b = max(lo, 0), min(hi, y.size)
+        piece[a - lo : b - lo] = y[a:b]
+        mel[:, start:stop] = librosa.feature.melspectrogram(
+            y=piece, sr=cfg.sr, n_fft=n_fft, hop_length=hop, win_length=cfg.win_length, n_mels=cfg.n_mels,
+            fmin=cfg.fmin_hz, fmax=cfg.fmax_hz, center=False,
+        )  # fmt: skip
+    coeffs = librosa.feature.mfcc(S=librosa.power_to_db(mel), n_mfcc=cfg.n_mfcc)  # (n_mfcc, T)
+    # librosa is channel-major; transposed once, here
+    return np.ascontiguousarray(coeffs.T, dtype=np.float32)
 
 
 def stack_context(features: np.ndarray, context: int) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Checkpoints: the file format training writes (best.pt, last.pt; docs/model.md), the input/output
+"""Checkpoints: the file format training writes (final.pt, best.pt, last.pt; docs/model.md), the input/output
 normaliser stored in it, and the loaded model inference runs (`GestureGenerator`, from `load_checkpoint`).
 
 generator/train.py writes checkpoints; generator/infer.py, evaluate.py and stimuli.py load them and check that
@@ -29,7 +29,10 @@ from generator.targets import predicted_joints
 log = logging.getLogger(__name__)
 
 CHECKPOINT_FORMAT = "gesturelab.generator.checkpoint"
-CHECKPOINT_VERSION = 1
+# 2: the preset's target and train sections gained normalise, unwrap and model_checkpoint; the history has the
+# columns of train_report.HISTORY_COLUMNS; final.pt; constant_channels. Version 1 files load for inference.
+CHECKPOINT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 _STD_FLOOR = 1e-6  # channels constant over the training set are left un-scaled rather than divided by ~0
 # what a checkpoint holds besides the plain metadata that GestureGenerator.info keeps
 _NOT_INFO = {"model_state", "optimizer_state", "normaliser", "template_values", "skeleton", "rng"}
@@ -69,13 +72,22 @@ class Normaliser:
         return cls(d["input_mean"], d["input_std"], d["output_mean"], d["output_std"], d["position_scale"])
 
     @classmethod
-    def fit(cls, features: list[np.ndarray], targets: list[np.ndarray]) -> Normaliser:
-        x, y = np.concatenate(features).astype(np.float64), np.concatenate(targets).astype(np.float64)
-        x_std, y_std = x.std(axis=0), y.std(axis=0)
+    def fit(
+        cls, features: list[np.ndarray], targets: list[np.ndarray], *, outputs: bool = True
+    ) -> Normaliser:
+        """Input statistics always; output statistics with `outputs`, else the identity (mean 0, std 1), so
+        that the network regresses the targets themselves (TargetConfig.normalise = False, the paper)."""
+        x = np.concatenate(features).astype(np.float64)
+        x_std = x.std(axis=0)
+        n_out = targets[0].shape[1]
+        y_mean, y_std = np.zeros(n_out), np.ones(n_out)
+        if outputs:
+            y = np.concatenate(targets).astype(np.float64)
+            y_mean, y_std = y.mean(axis=0), y.std(axis=0)
         return cls(
             torch.as_tensor(x.mean(axis=0), dtype=torch.float32),
             torch.as_tensor(np.where(x_std > _STD_FLOOR, x_std, 1.0), dtype=torch.float32),
-            torch.as_tensor(y.mean(axis=0), dtype=torch.float32),
+            torch.as_tensor(y_mean, dtype=torch.float32),
             torch.as_tensor(np.where(y_std > _STD_FLOOR, y_std, 1.0), dtype=torch.float32),
         )
 
@@ -90,9 +102,15 @@ def checkpoint_fields(
     seed: int,
     dataset: str | None,
     split: dict[str, list[str]],
-    mean_pose_deg2: float,
+    mean_pose: tuple[float, float],
+    constant_channels: Sequence[str] = (),
 ) -> dict[str, Any]:
-    """What every checkpoint holds besides the weights: the run's configuration, data and decoding."""
+    """What every checkpoint holds besides the weights: the run's configuration, data and decoding.
+
+    `mean_pose`: the constant training-mean predictor's (euler_mse_deg2, wrapped_euler_mse_deg2) on the
+    validation frames; `constant_channels`: labels of the channels that never change over the training
+    recordings (the stimuli hold them fixed in every condition).
+    """
     return {
         "format": CHECKPOINT_FORMAT,
         "format_version": CHECKPOINT_VERSION,
@@ -107,7 +125,9 @@ def checkpoint_fields(
         "template_values": torch.as_tensor(template),
         "frame_time_s": 1.0 / preset.features.fps,
         "n_out": len(joints) * preset.target.width,
-        "mean_pose_val_euler_deg2": mean_pose_deg2,
+        "mean_pose_val_euler_mse_deg2": float(mean_pose[0]),
+        "mean_pose_val_wrapped_euler_mse_deg2": float(mean_pose[1]),
+        "constant_channels": list(constant_channels),
     }
 
 
@@ -131,6 +151,11 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         raise CheckpointError(f"{path}: not a readable torch checkpoint: {first_line}") from exc
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a generator checkpoint (format {CHECKPOINT_FORMAT!r} expected)")
+    if ckpt.get("format_version") not in READABLE_VERSIONS:
+        raise CheckpointError(
+            f"{path}: checkpoint format version {ckpt.get('format_version')!r}; this generator reads "
+            f"versions {', '.join(map(str, READABLE_VERSIONS))}"
+        )
     return ckpt
 
 
@@ -159,7 +184,7 @@ class GestureGenerator:
 
 
 def load_checkpoint(path: str | Path, *, device: str | torch.device | None = None) -> GestureGenerator:
-    """Read a best.pt / last.pt written by generator/train.py into a model ready for inference."""
+    """Read a final.pt / best.pt / last.pt written by generator/train.py into a model ready for inference."""
     path = Path(path)
     ckpt = read_checkpoint(path)
     device = choose_device(device)
@@ -210,7 +235,7 @@ def untrained_checkpoint(
         seed=seed,
         dataset=None,
         split={"train": [], "val": [], "test": []},
-        mean_pose_deg2=math.nan,
+        mean_pose=(math.nan, math.nan),
     )
     return fields | {"model_state": model.state_dict(), "epoch": 0, "history": []}
 

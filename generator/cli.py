@@ -27,8 +27,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("generator.train", "train the BiLSTM or simple-RNN model on a dataset"),
     "generate": ("generator.infer", "generate a BVH from a speech WAV with a checkpoint"),
     "evaluate": ("generator.evaluate", "objective metrics of checkpoints on held-out utterances"),
+    "evaluate-systems": ("generator.evaluate_systems", "numerical metrics of any systems' BVH folders"),
     "stimuli": ("generator.stimuli", "write the study's stimuli and manifest"),
     "check-stimuli": ("generator.manifest", "re-verify a stimulus folder against its manifest"),
+    "render": ("generator.render", "render stimuli or trials to video as participants see them"),
+    "spoken-checks": ("generator.spoken_checks", "write the study's spoken sound and attention checks"),
 }
 
 # errors that mean "this input cannot be used", reported in one line: ours, and the file system's about paths

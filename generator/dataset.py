@@ -27,7 +27,7 @@ log = logging.getLogger(__name__)
 
 CACHE_DIR = ".cache"
 # bump when the cached arrays change meaning, so old caches are ignored rather than misread
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: resampled angles keep the file's turns (resample_motion(turns="recorded"))
 
 
 class DatasetError(InputError):
@@ -147,7 +147,8 @@ def _cache_key(rec: Recording, cfg: FeatureConfig, tolerance_frames: int) -> str
 
 def _compute_example(rec: Recording, cfg: FeatureConfig, tolerance_frames: int) -> Example:
     features = mfcc(load_wav(rec.wav_path, sr=cfg.sr), cfg)  # (T, n_mfcc)
-    motion = resample_motion(read_bvh(rec.bvh_path), cfg.fps)
+    # the angles stay on the turns the file holds them on: the paper's target is the BVH's numbers
+    motion = resample_motion(read_bvh(rec.bvh_path), cfg.fps, turns="recorded")
     features, motion = align(
         features, motion, tolerance_frames=tolerance_frames, fps=cfg.fps, source=rec.bvh_path
     )
@@ -194,10 +195,11 @@ def load_examples(
 ) -> list[Example]:
     """Examples for `names` of the dataset at `root`, in the order given.
 
-    WAV -> MFCC (T, n_mfcc); BVH -> resample_motion to cfg.fps -> align within `tolerance_frames`
-    (AlignmentError beyond it). With cache=True the features and resampled motion are kept in root/.cache/ as
-    .npz, keyed by the sha256 of both files, the feature config and the tolerance. Every recording must share
-    the first one's skeleton; the first that does not raises DatasetError naming it and what differs.
+    WAV -> MFCC (T, n_mfcc); BVH -> resample_motion to cfg.fps (angles on the file's turns) -> align within
+    `tolerance_frames` (AlignmentError beyond it). With cache=True the features and resampled motion are kept
+    in root/.cache/ as .npz, keyed by the sha256 of both files, the feature config and the tolerance. Every
+    recording must share the first one's skeleton; the first that does not raises DatasetError naming it and
+    what differs.
     """
     root = Path(root)
     by_name = {r.name: r for r in find_recordings(root)}

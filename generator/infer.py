@@ -23,20 +23,23 @@ from generator.checkpoint import GestureGenerator, load_checkpoint
 from generator.errors import InputError
 from generator.model import frame_mask
 from generator.runtime import cpu_threads
-from generator.targets import decode_euler, decode_matrices, matrices_to_euler
+from generator.targets import decode_matrices
 
 # the post-processing of predicted motion, by name (the stimuli and the evaluation offer the same choice)
 Postprocess = Literal["paper", "savgol", "none"]
 POSTPROCESS: tuple[str, ...] = get_args(Postprocess)
 
-# The paper reduces the frame rate of the prediction and slerps back up, without saying to what rate; 10
-# keyframes per second keeps a gesture stroke (~0.3-0.5 s) to 3-5 keyframes and removes frame-to-frame jitter.
+# The paper reduces the frame rate of the prediction and slerps back up, without saying to what rate. Our
+# choice (--keyframe-fps, recorded in the stimulus manifest): 10 keyframes per second keeps a gesture stroke
+# (~0.3-0.5 s) to 3-5 keyframes and removes frame-to-frame jitter.
 DEFAULT_KEYFRAME_FPS = 10.0
 # Savitzky-Golay window: about a quarter of a second, quadratic, so strokes keep their accelerations.
 DEFAULT_SAVGOL_WINDOW_S = 0.25
 DEFAULT_SAVGOL_POLYORDER = 2
 # Frames per pass of the per-frame layers on long audio: the stacked input is (chunk, (2C+1) * n_mfcc).
 FRAME_CHUNK = 8192
+# Frames per stretch of the post-processing (slerp, matrices, Euler angles; 4096 x 51 joints: ~15 MB each)
+POST_STRETCH_FRAMES = 4096
 
 
 class InferError(InputError):
@@ -59,9 +62,11 @@ def _mono(samples: np.ndarray) -> np.ndarray:
 def predict(gen: GestureGenerator, features: np.ndarray, *, threads: int | None = None) -> np.ndarray:
     """MFCC frames (T, n_mfcc) -> de-normalised network output (T, n_out), whole utterance in one pass.
 
-    The per-frame layers run on overlapping stretches of FRAME_CHUNK frames (exact: each frame sees its own
-    2C+1 inputs), the recurrent layer on the whole sequence, so memory grows with T only by (T, H) tensors.
-    `threads`: torch threads on CPU (default 1, see runtime.cpu_threads).
+    The per-frame layers before and after the recurrent layer run on stretches of FRAME_CHUNK frames (exact:
+    in eval mode a frame's output depends only on its own 2C+1 inputs), the recurrent layer on the whole
+    sequence (in stretches too for generator/lstm.py's KerasLSTM), so memory grows with T only by two (T, H)
+    float32 tensors and the (T, n_out) result. `threads`: torch threads on CPU (default 1, see
+    runtime.cpu_threads).
     """
     model, norm, C = gen.model, gen.normaliser, gen.preset.features.context
     x = (torch.as_tensor(features, dtype=torch.float32, device=gen.device) - norm.input_mean) / norm.input_std
@@ -69,21 +74,25 @@ def predict(gen: GestureGenerator, features: np.ndarray, *, threads: int | None 
     T = x.shape[1]
     lengths = torch.tensor([T], device=gen.device)
     model.check_input(x, lengths)
+    y = np.empty((T, model.n_out), dtype=np.float64)
     with torch.inference_mode(), cpu_threads(threads, gen.device):
-        parts = []
+        h = x.new_empty(1, T, model.cfg.hidden_units)
         for start in range(0, T, FRAME_CHUNK):
             stop = min(T, start + FRAME_CHUNK)
             lo, hi = max(0, start - C), min(T, stop + C)
-            piece = x[:, lo:hi]
             n = hi - lo
-            h = model.frame_layers(
-                piece, torch.tensor([n], device=gen.device), frame_mask(lengths.new_tensor([n]), n)
+            piece = model.frame_layers(
+                x[:, lo:hi], torch.tensor([n], device=gen.device), frame_mask(lengths.new_tensor([n]), n)
             )
-            parts.append(h[:, start - lo : start - lo + stop - start])
-        h = torch.cat(parts, dim=1)  # (1, T, H)
-        y = model.sequence_layers(h, lengths, frame_mask(lengths, T))[0]  # (T, n_out)
-        y = y * norm.output_std + norm.output_mean
-    return y.cpu().numpy().astype(np.float64)
+            h[:, start:stop] = piece[:, start - lo : stop - lo]
+        r = model.recurrent_layer(h, lengths)  # (1, T, H)
+        del h
+        for start in range(0, T, FRAME_CHUNK):
+            stop = min(T, start + FRAME_CHUNK)
+            real = torch.ones(1, stop - start, dtype=torch.bool, device=gen.device)  # one utterance
+            out = model.output_layers(r[:, start:stop], real)
+            y[start:stop] = (out[0] * norm.output_std + norm.output_mean).cpu().numpy()
+    return y
 
 
 def keyframe_indices(n_frames: int, fps: float, keyframe_fps: float) -> np.ndarray:
@@ -96,29 +105,50 @@ def keyframe_indices(n_frames: int, fps: float, keyframe_fps: float) -> np.ndarr
     return np.unique(np.append(np.round(times * fps).astype(np.int64), n_frames - 1))
 
 
-def slerp_keyframes(key_quats: np.ndarray, keys: np.ndarray, n_frames: int) -> np.ndarray:
-    """Fill every frame by slerp between the keyframes around it: (K, J, 4) at frames `keys` -> (F, J, 4)."""
+def slerp_keyframes(
+    key_quats: np.ndarray, keys: np.ndarray, n_frames: int, *, start: int = 0, stop: int | None = None
+) -> np.ndarray:
+    """Fill every frame by slerp between the keyframes around it: (K, J, 4) at frames `keys` -> frames
+    start..stop-1 (default all n_frames) (stop - start, J, 4)."""
+    stop = n_frames if stop is None else stop
     if len(keys) == 1:
-        return np.repeat(key_quats, n_frames, axis=0)
-    frames = np.arange(n_frames)
+        return np.repeat(key_quats, stop - start, axis=0)
+    frames = np.arange(start, stop)
     seg = np.clip(np.searchsorted(keys, frames, side="right") - 1, 0, len(keys) - 2)  # (F,)
     k0, k1 = keys[seg], keys[seg + 1]
     u = (frames - k0) / (k1 - k0)  # (F,) in [0, 1]
     return rotations.quat_slerp(key_quats[seg], key_quats[seg + 1], u[:, None])
 
 
-def _savgol(m: np.ndarray, fps: float, window_s: float, polyorder: int) -> np.ndarray:
-    """Savitzky-Golay on 6-D rotations along time: matrices (F, J, 3, 3) -> (F, J, 3, 3).
+def _savgol_window(n_frames: int, fps: float, window_s: float) -> int:
+    """The odd frame count nearest window_s * fps, shortened to the sequence."""
+    return min(2 * int(round(window_s * fps / 2)) + 1, n_frames if n_frames % 2 else n_frames - 1)
 
-    The window is the odd frame count nearest window_s * fps, shortened to the sequence; too short a
-    sequence for the polynomial (<= polyorder frames) is returned unchanged.
-    """
-    F = m.shape[0]
-    window = min(2 * int(round(window_s * fps / 2)) + 1, F if F % 2 else F - 1)
+
+def _savgol(m: np.ndarray, window: int, polyorder: int) -> np.ndarray:
+    """Savitzky-Golay on 6-D rotations along time: matrices (F, J, 3, 3) -> (F, J, 3, 3); a window of no more
+    than polyorder frames (too short a sequence for the polynomial) returns them unchanged."""
     if window <= polyorder:
         return m
     six = savgol_filter(rotations.matrix_to_sixd(m), window, polyorder, axis=0, mode="interp")
     return rotations.sixd_to_matrix(six)
+
+
+def describe_postprocess(
+    postprocess: str,
+    *,
+    keyframe_fps: float = DEFAULT_KEYFRAME_FPS,
+    savgol_window_s: float = DEFAULT_SAVGOL_WINDOW_S,
+    savgol_polyorder: int = DEFAULT_SAVGOL_POLYORDER,
+) -> str:
+    """A post-processing in words, with its parameters: what `evaluate` writes beside each row."""
+    if postprocess == "paper":
+        return f"paper (keyframes at {keyframe_fps:g} fps, slerp between them)"
+    if postprocess == "savgol":
+        return f"savgol ({savgol_window_s:g} s window, order {savgol_polyorder}, on 6-D rotations)"
+    if postprocess == "none":
+        return "none (the network's output)"
+    raise InferError(f"postprocess must be one of {POSTPROCESS}, got {postprocess!r}")
 
 
 def generate_motion(
@@ -148,41 +178,86 @@ def generate_motion(
     samples = _mono(audio)
     if sr != cfg.sr:
         samples = audio_mod.resample(samples, orig_sr=sr, sr=cfg.sr)
-    features = audio_mod.mfcc(samples, cfg)  # (T, n_mfcc)
-    y = predict(gen, features)  # (T, n_out)
-    orders = gen.orders
-    rep = gen.preset.target.representation
-    T = y.shape[0]
-    euler = np.repeat(gen.template.rotations_deg(), T, axis=0)  # (T, J, 3)
-    if postprocess == "none":
-        euler[:, list(gen.joints)] = decode_euler(y, orders, rep)
+    y = predict(gen, audio_mod.mfcc(samples, cfg))  # (T, n_out)
+    orders, rep, T = gen.orders, gen.preset.target.representation, len(y)
+    # the template pose in every frame, each predicted joint's three rotation channels written below, stretch
+    # by stretch: memory does not grow with the audio beyond this result and the network's output
+    values = np.repeat(gen.template.values[:1], T, axis=0)  # (T, C)
+    cols = gen.template.skeleton.rotation_columns[list(gen.joints)].reshape(-1)  # (Jp * 3,)
+    if postprocess == "paper":  # only the keyframes need decoding
+        keys = keyframe_indices(T, cfg.fps, keyframe_fps)
+        q = rotations.quat_continuity(rotations.matrix_to_quat(decode_matrices(y[keys], orders, rep)), axis=0)
+        del y
+
+        def matrices(a: int, b: int) -> np.ndarray:
+            return rotations.quat_to_matrix(slerp_keyframes(q, keys, T, start=a, stop=b))
+    elif postprocess == "savgol":
+        window = _savgol_window(T, cfg.fps, savgol_window_s)
+        half = window // 2
+
+        def matrices(a: int, b: int) -> np.ndarray:
+            # the filter's output at a frame reads the `window` frames around it: a stretch is filtered
+            # with half a window more on each side (exactly the whole sequence's values on the stretch)
+            lo, hi = max(0, a - half), min(T, b + half)
+            if hi - lo < window:  # a short stretch at an end: the filter needs a whole window
+                lo = max(0, hi - window)
+                hi = min(T, lo + window)
+            m = _savgol(decode_matrices(y[lo:hi], orders, rep), window, savgol_polyorder)
+            return m[a - lo : b - lo]
     else:
-        if postprocess == "paper":  # only the keyframes need decoding
-            keys = keyframe_indices(T, cfg.fps, keyframe_fps)
-            q = rotations.matrix_to_quat(decode_matrices(y[keys], orders, rep))  # (K, Jp, 4)
-            m = rotations.quat_to_matrix(slerp_keyframes(rotations.quat_continuity(q, axis=0), keys, T))
-        else:
-            m = _savgol(decode_matrices(y, orders, rep), cfg.fps, savgol_window_s, savgol_polyorder)
-        euler[:, list(gen.joints)] = matrices_to_euler(m, orders)
-    motion = gen.template.with_rotations(euler, frame_time_s=1.0 / cfg.fps)
+
+        def matrices(a: int, b: int) -> np.ndarray:
+            return decode_matrices(y[a:b], orders, rep)
+
+    unwrapped = None  # the last stretch's end, carried: the Euler angles are continuous in time
+    for a in range(0, T, POST_STRETCH_FRAMES):
+        b = min(T, a + POST_STRETCH_FRAMES)
+        if postprocess == "none" and rep == "euler":  # the network's own angles, as predicted
+            values[a:b, cols] = y[a:b]
+            continue
+        euler = rotations.matrix_to_euler_joints(matrices(a, b), orders)  # (n, Jp, 3)
+        euler, unwrapped = rotations.unwrap_deg_continued(euler, unwrapped)
+        values[a:b, cols] = euler.reshape(b - a, -1)
+    values.flags.writeable = False  # Motion takes a read-only array as its own instead of copying it
+    motion = gen.template.with_values(values, frame_time_s=1.0 / cfg.fps)
     if fps is not None and not math.isclose(fps, cfg.fps, rel_tol=1e-9):
         motion = rotations.resample_motion(motion, fps)
     return motion
 
 
 def predict_for_audio(
-    gen: GestureGenerator, audio: np.ndarray, *, sr: int, fps: float, n_frames: int, postprocess: Postprocess
+    gen: GestureGenerator,
+    audio: np.ndarray,
+    *,
+    sr: int,
+    fps: float,
+    n_frames: int,
+    postprocess: Postprocess,
+    keyframe_fps: float = DEFAULT_KEYFRAME_FPS,
 ) -> Motion:
     """The model's motion for `audio`, exactly n_frames long at fps (a stimulus, a system under evaluation).
 
-    The network's last frame is the last whole feature hop, up to one hop before the audio ends, and
-    resampling to fps floors once more; so the audio is given a tail of silence of one hop plus two display
-    frames, and the prediction is cut at the audio's frame count.
+    The network runs on the audio alone, so every frame it computes is its prediction for that audio and
+    nothing else (appended silence would reach every frame through the backward recurrence and the context
+    window). Its last frame is the last whole feature hop, up to one hop before the audio ends; the display
+    frames after it (at most one hop plus one display frame) hold that frame's pose. Asking for more frames
+    than that is an error.
     """
-    tail = np.zeros(int(np.ceil((gen.preset.features.hop_s + 2.0 / fps) * sr)), dtype=np.float32)
-    motion = generate_motion(gen, np.concatenate([audio, tail]), sr=sr, fps=fps, postprocess=postprocess)
-    if motion.n_frames < n_frames:
-        raise InferError(f"the model gave {motion.n_frames} frames at {fps:g} fps for audio of {n_frames}")
+    motion = generate_motion(gen, audio, sr=sr, postprocess=postprocess, keyframe_fps=keyframe_fps)
+    audio_s = _mono(audio).size / sr
+    wanted_s = (n_frames - 1) / fps
+    hop_s = 1.0 / gen.fps
+    if wanted_s > audio_s + 1e-9 or wanted_s > motion.duration_s + hop_s + 1.0 / fps + 1e-9:
+        raise InferError(
+            f"asked for {n_frames} frames at {fps:g} fps ({wanted_s:.3f} s) for audio of {audio_s:.3f} s: "
+            "a prediction covers its audio only"
+        )
+    # network frames after the last one, holding its pose, until the display frames are covered
+    extra = max(0, math.ceil((wanted_s - motion.duration_s) * gen.fps - 1e-9))
+    if extra:
+        motion = motion.with_values(np.concatenate([motion.values, np.repeat(motion.values[-1:], extra, 0)]))
+    if not math.isclose(fps, gen.fps, rel_tol=1e-9):
+        motion = rotations.resample_motion(motion, fps)
     return motion.slice_frames(0, n_frames)
 
 
@@ -192,13 +267,15 @@ def predict_for_audio(
 
 def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("speech", type=Path, help="speech WAV (any sample rate; stereo is mixed down)")
-    parser.add_argument("--checkpoint", type=Path, required=True, help="best.pt or last.pt of a training run")
+    parser.add_argument("--checkpoint", type=Path, required=True, help="final.pt or best.pt of a run")
     parser.add_argument("-o", "--out", type=Path, required=True, help="BVH file to write")
     parser.add_argument("--fps", type=float, help="output frame rate (default: the model's feature rate)")
     parser.add_argument("--postprocess", choices=POSTPROCESS, default="paper", help="default: paper")
     parser.add_argument(
-        "--keyframe-fps", type=float, default=DEFAULT_KEYFRAME_FPS, help="for --postprocess paper"
-    )
+        "--keyframe-fps", type=float, default=DEFAULT_KEYFRAME_FPS,
+        help="keyframes per second of --postprocess paper (default %(default)s, our choice: the paper "
+        "gives none)",
+    )  # fmt: skip
     parser.add_argument("--device", help="cpu or cuda (default: cuda when present)")
 
 

@@ -1,6 +1,7 @@
 """The stimulus folder against its manifest (docs/manifest.md): `python -m generator check-stimuli DIR`, and
 the stimuli writer's self-check before it installs a set. The manifest's structure is the shared contract's
-(contracts.manifest_problems, which the study's load-stimuli applies too); the files are checked here.
+(contracts.manifest_problems, which the study's load-stimuli applies too); the files are checked here: WAV and
+BVH by reading them, videos with ffprobe (generator/video.py).
 """
 
 from __future__ import annotations
@@ -13,14 +14,17 @@ from typing import Any
 
 import soundfile as sf
 
-from contracts import MANIFEST_NAME, manifest_problems
+from contracts import CHECKS_NAME, MANIFEST_NAME, VIDEO_CODECS, manifest_problems, upgrade_manifest
 from generator.bvh import OFFSET_ATOL, BVHError, read_bvh
 from generator.files import sha256_file
+from generator.video import VideoError, probe, video_mismatches
 
-# the study's three conditions, in the order the generator writes them (docs/manifest.md)
-CONDITIONS = ("original", "predicted", "mismatched")
+# the paper's three conditions with their roles, in the order the generator writes them (docs/manifest.md)
+PAPER_CONDITIONS = (("original", "natural"), ("predicted", "system"), ("mismatched", "mismatched"))
 # frame times are written to a BVH with a few decimals, so an fps read back is only this close to the intended
 FPS_REL_TOL = 1e-4
+# a video's average frame rate as its container states it (a ratio of time-base ticks)
+VIDEO_FPS_REL_TOL = 1e-3
 
 
 def within_one_frame(n_frames: int, fps: float, duration_s: float) -> bool:
@@ -33,9 +37,11 @@ def check_stimuli(folder: str | Path) -> list[str]:
 
     Returns one line per problem, each naming the file or field (and expected vs found values); [] when all is
     well. First the manifest itself against the contract (contracts.manifest_problems: structure, types,
-    names, donors, listed durations), then the files: each WAV is 16-bit PCM mono with the sr and n_samples
-    listed; each BVH reads, has the manifest's fps and the listed n_frames, lasts within one frame of its
-    audio, and all share one skeleton.
+    names, roles, donors, listed durations), then the files: each WAV is 16-bit PCM mono with the sr and
+    n_samples listed; each BVH reads, has the manifest's fps and the listed n_frames, lasts within one frame
+    of its audio, and all share one skeleton; each video is of the listed container, codecs, frame rate, size
+    and decoded frame count, and its video, audio track and whole file last its utterance's audio within one
+    frame.
     """
     folder = Path(folder)
     mpath = folder / MANIFEST_NAME
@@ -48,6 +54,7 @@ def check_stimuli(folder: str | Path) -> list[str]:
     problems = manifest_problems(manifest, source=str(mpath))
     if problems:
         return problems
+    manifest = upgrade_manifest(manifest)
 
     def verify_hash(path: Path, expected: str) -> bool:
         if not path.is_file():
@@ -84,6 +91,9 @@ def check_stimuli(folder: str | Path) -> list[str]:
         path = folder / stim["path"]
         if not verify_hash(path, stim["sha256"]):
             continue
+        if stim["kind"] == "video":
+            problems += _video_problems(path, stim, audio_duration.get(stim["utterance"]))
+            continue
         try:
             motion = read_bvh(path, frame_count="error")
         except BVHError as exc:
@@ -106,12 +116,51 @@ def check_stimuli(folder: str | Path) -> list[str]:
     return problems
 
 
+def _video_problems(path: Path, stim: dict[str, Any], audio_s: float | None) -> list[str]:
+    """A video stimulus against its manifest entry, as ffprobe decodes it."""
+    try:
+        found = probe(path)
+    except VideoError as exc:
+        return [str(exc)]
+    problems = []
+    codecs = VIDEO_CODECS[stim["container"]]
+    if stim["container"] not in found.formats:
+        problems.append(f"a {','.join(found.formats)} file, the manifest says {stim['container']}")
+    if (found.video_codec, found.audio_codec) != codecs:
+        problems.append(
+            f"{found.video_codec} + {found.audio_codec}, the manifest says {codecs[0]} + {codecs[1]}"
+        )
+    if found.fps is not None and abs(found.fps - stim["fps"]) > VIDEO_FPS_REL_TOL * stim["fps"]:
+        problems.append(f"{found.fps:.6g} fps in the file, the manifest says {stim['fps']:g}")
+    problems += video_mismatches(
+        found,
+        n_frames=stim["n_frames"],
+        fps=stim["fps"],
+        audio_duration_s=stim["duration_s"] if audio_s is None else audio_s,
+        size=(stim["width"], stim["height"]),
+    )
+    return [f"{path}: {p}" for p in problems]
+
+
 def listed_files(manifest: dict[str, Any]) -> list[str]:
+    """Every file the manifest lists, itself first, as paths relative to its folder."""
     return (
         [MANIFEST_NAME]
         + [u["audio"]["path"] for u in manifest["utterances"]]
         + [s["path"] for s in manifest["stimuli"]]
     )
+
+
+def checks_files(folder: Path) -> list[str]:
+    """checks.json and the clips it lists (python -m generator spoken-checks), relative to the folder; [] when
+    the folder has none or it cannot be read (then its files count as unlisted)."""
+    path = folder / CHECKS_NAME
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+        clips = [c["path"] for c in document["clips"] if isinstance(c["path"], str)]
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError):
+        return []
+    return [CHECKS_NAME, *clips]
 
 
 def add_check_stimuli_arguments(parser: argparse.ArgumentParser) -> None:

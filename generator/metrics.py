@@ -21,26 +21,39 @@ def _same_shape(a: np.ndarray, b: np.ndarray, what: str) -> None:
         raise MetricsError(f"{what}: predicted shape {a.shape} differs from the reference shape {b.shape}")
 
 
-def _unwrap_deg(angles: np.ndarray) -> np.ndarray:
-    return np.unwrap(angles, period=360.0, axis=0)
+def _angle_pair(pred_deg: np.ndarray, true_deg: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+    pred = np.asarray(pred_deg, dtype=np.float64)
+    true = np.asarray(true_deg, dtype=np.float64)
+    _same_shape(pred, true, what)
+    if pred.ndim == 0 or pred.shape[0] == 0:
+        raise MetricsError(f"{what}: no frames (shape {pred.shape})")
+    return pred, true
 
 
 def euler_mse_deg2(pred_deg: np.ndarray, true_deg: np.ndarray) -> float:
-    """Mean squared error of Euler angles in degrees squared (the paper's Table 1 unit).
+    """The paper's loss (Table 1: BiLSTM 28.106, simple RNN 217.477): the mean squared error of Euler angles
+    in degrees squared, taken as given: no wrapping, no unwrapping, no whole turns removed.
 
-    pred_deg, true_deg: (F, ...) angles in degrees, time on axis 0 (e.g. (F, J, 3) of Motion.rotations_deg()).
-    Both are unwrapped along time first, so a joint crossing +-180 degrees is not a 360-degree error; then
-    each channel of the prediction is moved by the whole number of turns (360 k) that best matches the
-    reference, as two unwrapped series can start on different turns of the same angle.
+    pred_deg, true_deg: (F, ...) angles in degrees, time on axis 0 (e.g. (F, J, 3)); the mean is over every
+    value, as Keras' mean_squared_error over frames and output columns. This is the one definition of the
+    Table 1 number: the training log (`val_euler_mse_deg2`, and the `paper` preset's loss itself), `evaluate`
+    and docs/model.md all use it. A 360-degree difference counts as 360 degrees, as it did for the paper's
+    network, which regressed the angles as the BVH holds them.
     """
-    pred = _unwrap_deg(np.asarray(pred_deg, dtype=np.float64))
-    true = _unwrap_deg(np.asarray(true_deg, dtype=np.float64))
-    _same_shape(pred, true, "euler_mse_deg2")
-    if pred.shape[0] == 0:
-        raise MetricsError("euler_mse_deg2: no frames")
-    turns = np.round((pred - true).mean(axis=0) / 360.0)  # (...) per channel
-    diff = pred - true - 360.0 * turns
-    return float(np.mean(diff**2))
+    pred, true = _angle_pair(pred_deg, true_deg, "euler_mse_deg2")
+    return float(np.mean((pred - true) ** 2))
+
+
+def wrapped_euler_mse_deg2(pred_deg: np.ndarray, true_deg: np.ndarray) -> float:
+    """Mean squared Euler angle error in degrees squared with each difference wrapped into [-180, 180) first.
+
+    Not the paper's loss: it forgives whole turns, so it compares systems whose angles may lie on another
+    turn than the file's (unwrapped targets, 6-D or quaternion outputs decoded to Euler angles, post-processed
+    or resampled motion). Never larger than euler_mse_deg2 of the same arrays.
+    """
+    pred, true = _angle_pair(pred_deg, true_deg, "wrapped_euler_mse_deg2")
+    d = np.mod(pred - true + 180.0, 360.0) - 180.0
+    return float(np.mean(d * d))
 
 
 def geodesic_error_deg(pred_mats: np.ndarray, true_mats: np.ndarray) -> float:
@@ -151,3 +164,42 @@ def beat_alignment_scores(
     left = np.clip(right - 1, 0, beats.size - 1)
     d = np.minimum(np.abs(onsets - beats[left]), np.abs(onsets - beats[right]))
     return np.exp(-(d**2) / (2.0 * sigma_s**2))
+
+
+# ------------------------------------------------- per joint (generator/system_scores.py, evaluate-systems)
+
+
+def acceleration_norms(positions: np.ndarray, *, fps: float) -> np.ndarray:
+    """Norm of the second time difference x fps^2 per frame and joint: (F, J, 3) -> (F - 2, J), u / s^2.
+
+    average_acceleration is its mean; pooled over files, concatenate these first (frame-weighted)."""
+    return _difference_norms(positions, 2, fps, "acceleration_norms")
+
+
+def jerk_norms(positions: np.ndarray, *, fps: float) -> np.ndarray:
+    """Norm of the third time difference x fps^3 per frame and joint: (F, J, 3) -> (F - 3, J), u / s^3."""
+    return _difference_norms(positions, 3, fps, "jerk_norms")
+
+
+def speed_histograms_per_joint(speeds: np.ndarray, bin_edges: np.ndarray) -> np.ndarray:
+    """One normalised histogram per joint: speeds (N, J) over per-joint edges (J, B + 1) -> (J, B).
+
+    Each joint is binned as speed_histogram does (speeds outside the edges in the end bins)."""
+    values = np.asarray(speeds, dtype=np.float64)
+    edges = np.asarray(bin_edges, dtype=np.float64)
+    if values.ndim != 2 or edges.ndim != 2 or edges.shape[0] != values.shape[1]:
+        raise MetricsError(
+            f"speed_histograms_per_joint: speeds (N, J) and edges (J, B + 1) expected, got {values.shape} "
+            f"and {edges.shape}"
+        )
+    return np.stack([speed_histogram(values[:, j], edges[j]) for j in range(values.shape[1])])
+
+
+def hellinger_per_joint(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """hellinger_distance row by row of two (J, B) stacks of histograms -> (J,)."""
+    p = np.asarray(p, dtype=np.float64)
+    q = np.asarray(q, dtype=np.float64)
+    _same_shape(p, q, "hellinger_per_joint")
+    if p.ndim != 2:
+        raise MetricsError(f"hellinger_per_joint: expected (J, B) histograms, got shape {p.shape}")
+    return np.array([hellinger_distance(a, b) for a, b in zip(p, q, strict=True)])

@@ -17,6 +17,29 @@ the real frame counts. Padded frames never reach a real frame's output:
   starts at the utterance's last real frame;
 - padded output frames are set to zero (the loss masks them anyway).
 
+The recurrent layer (`ModelConfig.activation`, `gate_activation`, `share_input_weights`, `init`). The paper
+writes g-bar as "the LSTM computation with activation by the ReLU function": Keras' LSTM(256,
+activation="relu"), in which ReLU replaces tanh for the cell candidate and the output while the gates keep
+Keras' recurrent_activation (the hard sigmoid in the Keras of 2017). The paper preset clips that ReLU at 20,
+as DeepSpeech does (activation="clipped_relu"; not in the paper's text): with the plain ReLU the network
+diverges on whole utterances (docs/model.md, "Training the ReLU LSTM"). torch's nn.LSTM has tanh built in, so
+that cell is generator/lstm.py's KerasLSTM (scripted loops with a hand-written backward pass); with tanh and
+sigmoid gates and separate directions the layer stays torch's nn.LSTM, as every checkpoint before these fields
+used. Where the paper is silent the paper preset takes Keras' defaults (`init="keras"`: glorot-uniform
+kernels, orthogonal recurrent kernels, zero biases, forget-gate bias 1; batch norm momentum 0.99, i.e.
+`bn_momentum=0.01` here, epsilon 1e-3).
+
+One W(4), b(4) or two. Equations 2-3 give both directions the same input weights W(4) and bias b(4) and each
+its own recurrent weights W_r^(f), W_r^(b). Our default reading gives each direction its own input weights
+and bias (`share_input_weights=False`), because (1) the paper says the network was implemented in Keras, and
+Keras' Bidirectional wrapper builds the backward layer as a copy of the forward one, with its own kernel,
+recurrent kernel and bias; sharing the kernel needs a custom layer the paper never mentions; and (2) the
+equations are DeepSpeech's (Hannun et al. 2014, eq. 3: the same symbols, g-bar in place of DeepSpeech's
+clipped ReLU g), whose recurrent layer is a simple RNN with one weight matrix per term; for an LSTM, with four
+gates' weights behind each symbol, the equations are a sketch of the data flow carried over from DeepSpeech,
+not a list of the implementation's parameters. `share_input_weights=True` is the literal reading: one W(4),
+b(4) for both directions, the recurrent kernels still one per direction.
+
 The simple-RNN baseline. The paper says only "a simple RNN network trained on the same data with the same
 parameters" and names the rows of Table 1 "Bi-Directional LSTM" and "Simple RNN". Our reading: the same
 network with Keras' SimpleRNN (tanh, 256 units) in the LSTM's place, forward only: the paper was written in
@@ -35,6 +58,16 @@ from torch import nn
 from torch.nn import functional as F
 
 from generator.errors import InputError
+from generator.lstm import (
+    ACTIVATIONS,
+    GATE_ACTIVATIONS,
+    INITS,
+    Activation,
+    GateActivation,
+    Init,
+    KerasLSTM,
+    reverse_within_length,
+)
 
 Recurrent = Literal["lstm", "rnn"]
 
@@ -55,6 +88,14 @@ class ModelConfig:
     bidirectional: bool = True
     bn_momentum: float = 0.1  # torch convention (Keras' momentum 0.99 is 0.01 here)
     bn_eps: float = 1e-3  # Keras' BatchNormalization default
+    # the recurrent layer's cell candidate and output (Keras' `activation`); "relu" is the paper's g-bar,
+    # "clipped_relu" DeepSpeech's min(max(0, z), 20) (not in the paper's text)
+    activation: Activation = "tanh"
+    # the LSTM's gates (Keras' `recurrent_activation`): "hard_sigmoid", clip(0.2 z + 0.5, 0, 1), was Keras'
+    # default until 2.3 (2019), so in the Keras the paper used; "sigmoid" is torch's and today's Keras'
+    gate_activation: GateActivation = "sigmoid"
+    share_input_weights: bool = False  # one W(4), b(4) for both LSTM directions (module docstring)
+    init: Init = "torch"  # "keras": glorot-uniform / orthogonal / zero (forget gate 1) as Keras' layers
 
     def __post_init__(self) -> None:
         if self.hidden_units < 1:
@@ -69,6 +110,34 @@ class ModelConfig:
             raise ModelError(f"bn_momentum must be in (0, 1], got {self.bn_momentum}")
         if self.bn_eps <= 0:
             raise ModelError(f"bn_eps must be > 0, got {self.bn_eps}")
+        for name, allowed in (
+            ("activation", ACTIVATIONS), ("gate_activation", GATE_ACTIVATIONS), ("init", INITS)
+        ):  # fmt: skip
+            if getattr(self, name) not in allowed:
+                raise ModelError(f"{name} must be one of {list(allowed)}, got {getattr(self, name)!r}")
+        if not isinstance(self.share_input_weights, bool):
+            raise ModelError(f"share_input_weights must be true or false, got {self.share_input_weights!r}")
+        if self.recurrent == "rnn" and self.activation not in ("tanh", "relu"):
+            raise ModelError(
+                f"activation {self.activation!r} needs recurrent='lstm': torch's simple RNN has only tanh "
+                "and relu"
+            )
+        if self.recurrent == "rnn" and self.gate_activation != "sigmoid":
+            raise ModelError(
+                f"gate_activation {self.gate_activation!r} needs recurrent='lstm': a simple RNN has no gates"
+            )
+        if self.share_input_weights and not (self.recurrent == "lstm" and self.bidirectional):
+            raise ModelError(
+                "share_input_weights needs a bidirectional LSTM (recurrent='lstm', bidirectional=true), got "
+                f"recurrent={self.recurrent!r}, bidirectional={self.bidirectional}"
+            )
+
+    @property
+    def torch_lstm(self) -> bool:
+        """Whether the LSTM is torch's own nn.LSTM cell (tanh, sigmoid gates, a copy per direction)."""
+        return (
+            self.activation == "tanh" and self.gate_activation == "sigmoid" and not self.share_input_weights
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -101,12 +170,6 @@ def stack_context(x: torch.Tensor, context: int, lengths: torch.Tensor | None = 
     padded = F.pad(x.transpose(1, 2), (context, context), mode="replicate")  # (B, D, T + 2C)
     windows = padded.unfold(2, 2 * context + 1, 1)  # (B, D, T, 2C+1)
     return windows.permute(0, 2, 3, 1).reshape(B, T, (2 * context + 1) * D)
-
-
-def reverse_within_length(lengths: torch.Tensor, n_frames: int) -> torch.Tensor:
-    """(B, T) time indices reversing frames 0..length-1 of each utterance, its padding left in place."""
-    t = torch.arange(n_frames, device=lengths.device)[None, :]
-    return torch.where(t < lengths[:, None], lengths[:, None] - 1 - t, t)
 
 
 def _gather_time(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
@@ -153,49 +216,108 @@ class GestureNet(nn.Module):
         self.dense_bn = nn.ModuleList(
             MaskedBatchNorm(H, eps=cfg.bn_eps, momentum=cfg.bn_momentum) for _ in range(cfg.n_dense)
         )
-        rnn_cls = nn.LSTM if cfg.recurrent == "lstm" else nn.RNN
-        kwargs = {} if cfg.recurrent == "lstm" else {"nonlinearity": "tanh"}
-        # a bidirectional layer as two one-directional ones: the backward one reads each utterance reversed
-        # within its own length, so on padded batches it starts at the last real frame without packing
-        # (torch's packed-sequence backward on CPU costs time quadratic in the utterance length)
-        self.recurrent = rnn_cls(H, H, batch_first=True, **kwargs)
-        self.recurrent_backward = rnn_cls(H, H, batch_first=True, **kwargs) if cfg.bidirectional else None
+        self.recurrent: nn.Module
+        self.recurrent_backward: nn.Module | None = None
+        if cfg.recurrent == "lstm" and not cfg.torch_lstm:
+            self.recurrent = KerasLSTM(
+                H, H, bidirectional=cfg.bidirectional, activation=cfg.activation,
+                gate_activation=cfg.gate_activation, share_input_weights=cfg.share_input_weights,
+                init=cfg.init,
+            )  # fmt: skip
+        else:
+            rnn_cls = nn.LSTM if cfg.recurrent == "lstm" else nn.RNN
+            kwargs = {} if cfg.recurrent == "lstm" else {"nonlinearity": cfg.activation}
+            # a bidirectional layer as two one-directional ones: the backward one reads each utterance
+            # reversed within its own length, so on padded batches it starts at the last real frame without
+            # packing (torch's packed-sequence backward on CPU costs time quadratic in the utterance length)
+            self.recurrent = rnn_cls(H, H, batch_first=True, **kwargs)
+            if cfg.bidirectional:
+                self.recurrent_backward = rnn_cls(H, H, batch_first=True, **kwargs)
         self.recurrent_bn = MaskedBatchNorm(H, eps=cfg.bn_eps, momentum=cfg.bn_momentum)
         self.dropout = nn.Dropout(cfg.dropout)
         self.out = nn.Linear(H, n_out)
+        if cfg.init == "keras":
+            self._keras_init()
 
-    def forward(self, mfcc: torch.Tensor, lengths: torch.Tensor | None = None) -> torch.Tensor:
-        B, T, _ = mfcc.shape
+    def _keras_init(self) -> None:
+        """Keras' initialisers (glorot-uniform kernels, zero biases; the LSTM's own in KerasLSTM) in place of
+        torch's; batch norm starts at scale 1, shift 0 in both."""
+        with torch.no_grad():
+            for layer in [*self.dense, self.out]:
+                nn.init.xavier_uniform_(layer.weight)  # glorot uniform: fans in_features and out_features
+                layer.bias.zero_()
+            for rnn in (self.recurrent, self.recurrent_backward):
+                if isinstance(rnn, nn.RNNBase):  # torch's nn.LSTM / nn.RNN, weights (gates x H, in)
+                    nn.init.xavier_uniform_(rnn.weight_ih_l0)
+                    nn.init.orthogonal_(rnn.weight_hh_l0)  # orthonormal columns, as Keras' (H, 4H) rows
+                    rnn.bias_ih_l0.zero_()
+                    rnn.bias_hh_l0.zero_()
+                    if isinstance(rnn, nn.LSTM):  # unit_forget_bias (torch adds its two biases)
+                        rnn.bias_ih_l0[rnn.hidden_size : 2 * rnn.hidden_size] = 1.0
+
+    def forward(
+        self, mfcc: torch.Tensor, lengths: torch.Tensor | None = None, *, with_context: bool = False
+    ) -> torch.Tensor:
+        """(B, T, n_mfcc) + lengths (B,) -> (B, T, n_out). With `with_context`, each row also holds the C
+        frames of audio before its first frame and after its last real one (a window cut from a longer
+        utterance, generator/train_data.py's `windows`): read as context only, so the input is
+        (B, T + 2C, n_mfcc) and `lengths` counts the frames predicted."""
+        B, T_in, _ = mfcc.shape
+        T = T_in - 2 * self.context if with_context else T_in
         if lengths is None:
             lengths = torch.full((B,), T, dtype=torch.long, device=mfcc.device)
-        self.check_input(mfcc, lengths)
+        self.check_input(mfcc, lengths, with_context=with_context)
         mask = frame_mask(lengths, T)  # (B, T)
-        return self.sequence_layers(self.frame_layers(mfcc, lengths, mask), lengths, mask)
+        h = self.frame_layers(mfcc, lengths, mask, with_context=with_context)
+        return self.sequence_layers(h, lengths, mask)
 
-    def check_input(self, mfcc: torch.Tensor, lengths: torch.Tensor) -> None:
+    def check_input(self, mfcc: torch.Tensor, lengths: torch.Tensor, *, with_context: bool = False) -> None:
         B, T, D = mfcc.shape
         if D != self.n_mfcc:
             raise ModelError(f"input has {D} features per frame, the model was built for {self.n_mfcc}")
-        if lengths.shape != (B,) or int(lengths.min()) < 1 or int(lengths.max()) > T:
-            raise ModelError(f"lengths must be (B,)={B} values in [1, {T}], got {lengths.tolist()}")
+        if with_context:
+            T -= 2 * self.context
+        if lengths.shape != (B,) or T < 1 or int(lengths.min()) < 1 or int(lengths.max()) > T:
+            extra = f" (input frames less 2 x {self.context} of context)" if with_context else ""
+            raise ModelError(f"lengths must be (B,)={B} values in [1, {T}]{extra}, got {lengths.tolist()}")
 
-    def frame_layers(self, mfcc: torch.Tensor, lengths: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """Context stacking and the dense layers, each frame on its own: (B, T, n_mfcc) -> (B, T, H).
+    def frame_layers(
+        self, mfcc: torch.Tensor, lengths: torch.Tensor, mask: torch.Tensor, *, with_context: bool = False
+    ) -> torch.Tensor:
+        """Context stacking and the dense layers, each frame on its own: (B, T, n_mfcc) -> (B, T, H);
+        with `with_context` (B, T + 2C, n_mfcc) -> (B, T, H) (see forward).
 
         In eval mode a frame's output depends only on its 2C+1 input frames, so inference may run this on
         overlapping stretches of a long utterance (generator/infer.py does) to bound memory.
         """
-        h = stack_context(mfcc, self.context, lengths)  # (B, T, (2C+1)*n_mfcc)
+        C = self.context
+        if with_context:
+            # stack over the whole row, context frames included, then keep the frames predicted: each reads
+            # its real neighbours across the window's edges
+            h = stack_context(mfcc, C, lengths + 2 * C)[:, C : mfcc.shape[1] - C]
+        else:
+            h = stack_context(mfcc, C, lengths)  # (B, T, (2C+1)*n_mfcc)
         for layer, bn in zip(self.dense, self.dense_bn, strict=True):
             h = self.dropout(bn(F.relu(layer(h)), mask))  # (B, T, H)
         return h
 
     def sequence_layers(self, h: torch.Tensor, lengths: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """The recurrent layer over whole utterances and the output layer: (B, T, H) -> (B, T, n_out)."""
-        r, _ = self.recurrent(h)  # (B, T, H); padding comes after the real frames, so it never reaches them
+        return self.output_layers(self.recurrent_layer(h, lengths), mask)
+
+    def recurrent_layer(self, h: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+        """h4, over whole utterances: (B, T, H) -> (B, T, H), the forward and backward outputs summed."""
+        if isinstance(self.recurrent, KerasLSTM):
+            return self.recurrent(h, lengths)
+        r, _ = self.recurrent(h)  # (B, T, H); padding comes after the real frames: never reaches them
         if self.recurrent_backward is not None:
             rev = reverse_within_length(lengths, h.shape[1])  # (B, T) time indices
             rb, _ = self.recurrent_backward(_gather_time(h, rev))
-            r = r + _gather_time(rb, rev)  # forward + backward outputs summed: (B, T, H)
+            r = r + _gather_time(rb, rev)
+        return r
+
+    def output_layers(self, r: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Batch norm, dropout and the linear output after the recurrent layer: (B, T, H) -> (B, T, n_out),
+        zero on padded frames. Per frame in eval mode, so inference may run it on stretches of frames."""
         h = self.dropout(self.recurrent_bn(r, mask))
-        return self.out(h) * mask[..., None]  # (B, T, n_out)
+        return self.out(h) * mask[..., None]

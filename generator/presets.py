@@ -16,6 +16,8 @@ from generator.model import ModelConfig
 from generator.split import SplitConfig
 
 Representation = Literal["euler", "sixd", "quat"]
+ModelCheckpoint = Literal["final", "best"]
+MODEL_CHECKPOINTS: tuple[str, ...] = ("final", "best")
 
 # values per joint of each target representation
 REPRESENTATION_WIDTH: dict[str, int] = {"euler": 3, "sixd": 6, "quat": 4}
@@ -31,12 +33,25 @@ class PresetError(InputError):
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """The optimisation schedule (Adam on the masked MSE of normalised targets)."""
+    """The optimisation schedule (Adam on the masked MSE of the targets) and which epoch is the model.
+
+    `model_checkpoint`: "final", the last epoch's weights (final.pt; the paper compares its networks' final
+    loss), or "best", the epoch of lowest validation loss (best.pt). Training writes both files either way;
+    this says which one the run's model is (TrainResult.model_path, the train command's summary).
+    """
 
     epochs: int = 100
-    batch_size: int = 8  # whole utterances per batch, padding masked out of the loss
+    batch_size: int = 8  # sequences (utterances, or windows) per batch, padding masked out of the loss
     learning_rate: float = 1e-3  # Keras' Adam default, which the paper used
-    grad_clip_norm: float | None = None  # the paper clips nothing
+    # global L2 norm the gradient is scaled down to (generator/train.py's clip_gradient_norm, which cannot
+    # overflow); None: no clipping, as the paper (and Keras by default) does
+    grad_clip_norm: float | None = None
+    model_checkpoint: ModelCheckpoint = "best"
+    # Training sequences: None trains on whole utterances; N cuts each utterance into consecutive windows of
+    # N feature frames (the last shorter), each run through the recurrent layer from a zero state, with the
+    # audio context of its edge frames taken from the utterance (train_data.windows). Validation, the
+    # logged val_loss and inference always run on whole utterances. docs/model.md says why `paper` uses it.
+    window_frames: int | None = None
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
@@ -47,17 +62,31 @@ class TrainConfig:
             raise PresetError(f"learning_rate must be > 0, got {self.learning_rate}")
         if self.grad_clip_norm is not None and not self.grad_clip_norm > 0:
             raise PresetError(f"grad_clip_norm must be > 0 or None, got {self.grad_clip_norm}")
+        w = self.window_frames
+        if w is not None and (isinstance(w, bool) or not isinstance(w, int) or w < 1):
+            raise PresetError(f"window_frames must be a whole number >= 1 or None, got {w!r}")
+        if self.model_checkpoint not in MODEL_CHECKPOINTS:
+            raise PresetError(f"model_checkpoint must be 'final' or 'best', got {self.model_checkpoint!r}")
 
 
 @dataclass(frozen=True)
 class TargetConfig:
-    """What the network regresses: each predicted joint's rotation as Euler degrees (the paper, unwrapped in
-    time), 6-D (first two matrix columns) or a unit quaternion; plus an optional forward-kinematics position
-    loss. Joints whose names match `exclude_joints` (a regex, case-insensitive) are not predicted."""
+    """What the network regresses: each predicted joint's rotation as Euler degrees, 6-D (first two matrix
+    columns) or a unit quaternion; plus an optional forward-kinematics position loss. Joints whose names match
+    `exclude_joints` (a regex, case-insensitive) are not predicted.
+
+    `normalise`: z-score each output column on the training utterances (False: the network regresses the
+    values themselves and its loss is in their unit, deg^2 for Euler angles: the paper). `unwrap` (Euler
+    only): unwrap each utterance's angles in time and shift them by whole turns (False: the angles as the BVH
+    holds them: the paper). The defaults are the project's improvements, which the checkpoints written before
+    these fields existed all used.
+    """
 
     representation: Representation = "euler"
     fk_loss_weight: float = 0.0
     exclude_joints: str | None = None
+    normalise: bool = True
+    unwrap: bool = True
 
     def __post_init__(self) -> None:
         if self.representation not in REPRESENTATION_WIDTH:
@@ -67,6 +96,9 @@ class TargetConfig:
             )
         if not self.fk_loss_weight >= 0:
             raise PresetError(f"fk_loss_weight must be >= 0, got {self.fk_loss_weight}")
+        for name in ("normalise", "unwrap"):
+            if not isinstance(getattr(self, name), bool):
+                raise PresetError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if self.exclude_joints is not None:
             try:
                 re.compile(self.exclude_joints)
@@ -150,23 +182,47 @@ class Preset:
 
 
 def _presets() -> dict[str, Preset]:
-    paper = Preset("paper")
+    # The paper (sections 4-5): the BVH's Euler angles in degrees regressed with a plain MSE (no z-scoring, no
+    # unwrapping), 100 epochs, and the final epoch's network is the one compared in Table 1.
+    paper = Preset(
+        "paper",
+        # the paper's recurrent layer (Keras' LSTM with a ReLU cell, generator/lstm.py) with Keras' defaults
+        # where the paper is silent: the hard-sigmoid gates of Keras before 2.3, its initialisers, batch-norm
+        # momentum 0.99 (0.01 in torch's convention). The ReLU is DeepSpeech's clipped one, min(max(0, z),
+        # 20): with the plain ReLU of the paper's text the network diverges on whole utterances (NaN from
+        # the third Adam step on the demo corpus; docs/model.md, "Training the ReLU LSTM")
+        model=ModelConfig(
+            activation="clipped_relu", gate_activation="hard_sigmoid", init="keras", bn_momentum=0.01
+        ),
+        train=TrainConfig(epochs=100, model_checkpoint="final"),
+        target=TargetConfig(normalise=False, unwrap=False),
+    )
+    # the paper's baseline: the same data, parameters and loss with a simple RNN in the LSTM's place (Keras'
+    # SimpleRNN: tanh, forward only, no gates)
+    rnn = replace(
+        paper,
+        name="rnn-baseline",
+        model=replace(
+            paper.model, recurrent="rnn", bidirectional=False, activation="tanh", gate_activation="sigmoid"
+        ),
+    )
+    # the paper's own revision (section 8: 50 ms steps, +-30 frames, 500 epochs, no legs) with the project's
+    # training improvements: normalised and unwrapped targets, the best validation epoch
     revised = Preset(
         "paper-revised",
         # 50 ms steps; the window grows with the hop so that no audio between frames goes unseen
         features=replace(paper.features, hop_s=0.05, window_s=0.05, context=30),
-        train=replace(paper.train, epochs=500),
+        model=paper.model,
+        train=TrainConfig(epochs=500, model_checkpoint="best"),
         target=TargetConfig(exclude_joints=LEG_JOINTS_PATTERN),
     )
-    rnn = replace(
-        paper, name="rnn-baseline", model=replace(paper.model, recurrent="rnn", bidirectional=False)
-    )
     # the demo corpus (generator/democorpus.py) on a CPU in minutes: 20 ms steps with +-12 frames (+-0.24 s,
-    # about the paper's +-0.25 s), 128 units, a short schedule with a larger step size
+    # about the paper's +-0.25 s), 128 units of torch's LSTM, a short schedule with a larger step size,
+    # normalised targets and the best epoch
     demo = Preset(
         "demo",
         features=replace(paper.features, hop_s=0.02, context=12),
-        model=replace(paper.model, hidden_units=128),
+        model=ModelConfig(hidden_units=128),
         train=TrainConfig(epochs=30, batch_size=4, learning_rate=2e-3, grad_clip_norm=5.0),
     )
     demo_rnn = replace(demo, name="demo-rnn", model=replace(demo.model, recurrent="rnn", bidirectional=False))

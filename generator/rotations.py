@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -267,6 +268,37 @@ def unwrap_deg(angles: np.ndarray, *, axis: int = 0) -> np.ndarray:
     return np.unwrap(np.asarray(angles, dtype=np.float64), period=360.0, axis=axis)
 
 
+def unwrap_deg_continued(
+    angles: np.ndarray, previous: tuple[np.ndarray, np.ndarray] | None
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """unwrap_deg along axis 0 of one stretch of a longer sequence, continuing the stretch before it.
+
+    `previous` is what the call for the stretch before returned (None for the first stretch): its last
+    angles as given and the correction accumulated up to them. -> (this stretch unwrapped, the same pair for
+    the next call). Stretch by stretch the result is exactly unwrap_deg of the whole sequence: numpy's
+    arithmetic step for step, its running sum carried from stretch to stretch.
+    """
+    p = np.asarray(angles, dtype=np.float64)
+    if previous is None:
+        last_raw, total = p[:1], np.zeros((1,) + p.shape[1:])
+        body = p[1:]
+    else:
+        last_raw, total = previous[0][None], previous[1][None]
+        body = p
+    dd = np.diff(np.concatenate([last_raw, body]), axis=0)
+    # numpy.unwrap(period=360): each step taken within [-180, 180), +180 kept for a positive step of 180
+    ddmod = np.mod(dd + 180.0, 360.0) - 180.0
+    np.copyto(ddmod, 180.0, where=(ddmod == -180.0) & (dd > 0))
+    correction = ddmod - dd
+    np.copyto(correction, 0.0, where=np.abs(dd) < 180.0)
+    running = np.cumsum(np.concatenate([total, correction]), axis=0)  # (1 + len(body), ...)
+    out = np.empty_like(p)
+    out[len(p) - len(body) :] = body + running[1:]
+    if previous is None:
+        out[:1] = p[:1]
+    return out, (p[-1].copy(), running[-1].copy())
+
+
 def geodesic_angle_deg(m_a: np.ndarray, m_b: np.ndarray) -> np.ndarray:
     """(..., 3, 3) x2 -> (...) degrees in [0, 180]: the angle of m_a^T m_b (accurate near 0 and 180 too)."""
     r = np.swapaxes(_matrices(m_a, "m_a"), -1, -2) @ _matrices(m_b, "m_b")
@@ -324,6 +356,10 @@ def quat_to_euler_joints(q: np.ndarray, orders: Sequence[str]) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------------------ resampling
 
+# Which turn resampled Euler angles are written on (resample_motion)
+Turns = Literal["continuous", "recorded"]
+TURNS: tuple[str, ...] = get_args(Turns)
+
 
 def resampled_frame_count(n_frames: int, fps_in: float, fps_out: float) -> int:
     """Frames of a motion of `n_frames` at fps_in resampled to fps_out: floor((F - 1) * out / in + 1e-9) + 1.
@@ -337,13 +373,17 @@ def resampled_frame_count(n_frames: int, fps_in: float, fps_out: float) -> int:
     return math.floor((n_frames - 1) * fps_out / fps_in + 1e-9) + 1
 
 
-def resample_motion(motion: Motion, fps: float) -> Motion:
+def resample_motion(motion: Motion, fps: float, *, turns: Turns = "continuous") -> Motion:
     """The motion at `fps`: rotations by quaternion slerp, every other (position) channel linearly.
 
     Output frame count: resampled_frame_count(F, motion.fps, fps), frame k at k / fps. Output Euler angles are
-    unwrapped along time (no 360-degree jumps) on the branch of the input's first frame, each joint in its
-    own order. The same fps (to 1e-9 relative) returns an equal copy.
+    each joint's in its own order; with turns="continuous" they are unwrapped along time (no 360-degree
+    jumps) on the turn of the input's first frame; with turns="recorded" each angle is moved by whole turns
+    to lie within 180 degrees of the input's angle at the nearest input frame, so that the numbers stay where
+    the file keeps them (wrapping where it wraps). The same fps (to 1e-9 relative) returns an equal copy.
     """
+    if turns not in TURNS:
+        raise RotationError(f"turns must be one of {TURNS}, got {turns!r}")
     fps = float(fps)
     fps_in = motion.fps
     n_out = resampled_frame_count(motion.n_frames, fps_in, fps)
@@ -364,7 +404,11 @@ def resample_motion(motion: Motion, fps: float) -> Motion:
     q = quat_continuity(euler_to_quat_joints(euler_in, orders), axis=0)  # (F, J, 4)
     q_out = quat_slerp(q[i0], q[i0 + 1], w[:, None])  # (n_out, J, 4)
     euler = unwrap_deg(quat_to_euler_joints(q_out, orders), axis=0)  # (n_out, J, 3)
-    euler += 360.0 * np.round((euler_in[0] - euler[0]) / 360.0)
+    if turns == "continuous":
+        euler += 360.0 * np.round((euler_in[0] - euler[0]) / 360.0)
+    else:
+        nearest = euler_in[np.clip(np.rint(u).astype(np.int64), 0, motion.n_frames - 1)]  # (n_out, J, 3)
+        euler += 360.0 * np.round((nearest - euler) / 360.0)
 
     cols = sk.rotation_columns
     present = cols >= 0

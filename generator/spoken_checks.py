@@ -1,9 +1,10 @@
 """`python -m generator spoken-checks -o FOLDER`: the spoken clips of the study's checks, written into a
 stimulus folder with their checks.json (contracts/checks.py), which the study's load-stimuli hash-verifies:
-per language, the ten digits the sound check's number is built from, and for each instructed answer N a clip
-asking "for this clip, please answer N to every question" (the in-trial attention checks). Synthesised
-offline with espeak-ng, or taken from the researcher's own recordings (--clip). Every clip is 16-bit mono PCM
-WAV at one loudness (generator/loudness.py).
+per language, the ten digits the sound check's number is built from, for each instructed answer N a clip
+asking "for this clip, please answer N to every question" (the in-trial attention checks of the 1-7 items),
+and for each slider value N a clip asking "please rate this one N" (HEMVIP-style checks of a slider page).
+Synthesised offline with espeak-ng, or taken from the researcher's own recordings (--clip). Every clip is
+16-bit mono PCM WAV at one loudness (generator/loudness.py).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import soundfile as sf
 
-from contracts import CHECKS_NAME, CHECKS_SCHEMA_VERSION, check_checks, digit_id
+from contracts import CHECKS_NAME, CHECKS_SCHEMA_VERSION, RATING_PREFIX, check_checks, digit_id, rating_id
 from contracts.validation import ContractError
 from generator import __version__
 from generator.errors import InputError
@@ -29,7 +30,8 @@ from generator.loudness import normalise_loudness
 
 LANGUAGES = ("ja", "en")
 VOICES = {"ja": "ja", "en": "en-us"}  # espeak-ng voices
-SCALE = range(1, 8)  # the study's rating scale (study/definition.py SCALE_MIN..SCALE_MAX)
+SCALE = range(1, 8)  # the paper's rating scale (study/definition.py SCALE_MIN..SCALE_MAX)
+SLIDER = range(0, 101)  # a slider page's scale (HEMVIP, docs/study.md), which a rating clip asks a value of
 # What the clips say. espeak-ng 1.51 reads Japanese kana but names each kanji as a "Chinese letter", so the
 # Japanese texts are in kana. (espeak-ng's -q would also silence the -w file: it is not used.)
 INSTRUCTION_TEXT = {
@@ -40,8 +42,35 @@ NUMBER_WORDS = {
     "en": ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine"),
     "ja": ("ぜろ", "いち", "に", "さん", "よん", "ご", "ろく", "なな", "はち", "きゅう"),
 }
+RATING_TEXT = {
+    "en": "Attention check. Please rate this one {n}.",
+    "ja": "ちゅういかくにんです。これは、{n}、とひょうかしてください。",
+}
+_EN_TEENS = ("ten", "eleven", "twelve", "thirteen", "fourteen", "fifteen", "sixteen", "seventeen", "eighteen",
+             "nineteen")  # fmt: skip
+_EN_TENS = ("", "", "twenty", "thirty", "forty", "fifty", "sixty", "seventy", "eighty", "ninety")
 CHECKS_FOLDER = "checks"
 ESPEAK_TIMEOUT_S = 60
+
+
+def number_words(n: int, language: str) -> str:
+    """0..100 as words, English or Japanese in kana (espeak-ng reads kana, not kanji): 48 -> "forty-eight",
+    "よんじゅうはち"."""
+    if not 0 <= n <= 100:
+        raise ValueError(f"number_words covers 0..100, got {n}")
+    if n < 10:
+        return NUMBER_WORDS[language][n]
+    tens, ones = divmod(n, 10)
+    if language == "ja":
+        if n == 100:
+            return "ひゃく"
+        lead = "" if tens == 1 else NUMBER_WORDS["ja"][tens]
+        return f"{lead}じゅう{NUMBER_WORDS['ja'][ones] if ones else ''}"
+    if n == 100:
+        return "one hundred"
+    if tens == 1:
+        return _EN_TEENS[ones]
+    return _EN_TENS[tens] + (f"-{NUMBER_WORDS['en'][ones]}" if ones else "")
 
 
 class SpokenChecksError(InputError):
@@ -54,6 +83,8 @@ class SpokenChecksConfig:
 
     languages: tuple[str, ...] = LANGUAGES
     answers: tuple[int, ...] = (2, 6)
+    # slider values the rating clips ask for: away from the five bands' edges (20, 40, ...), one per band
+    ratings: tuple[int, ...] = (23, 48, 81)
     speed_wpm: int = 140  # espeak-ng's words per minute: slower than its 175 default, for clarity
     target_dbfs: float = -20.0
     peak_ceiling_dbfs: float = -1.0
@@ -72,6 +103,11 @@ class SpokenChecksConfig:
             raise SpokenChecksError(
                 f"--answers: must be on the scale {SCALE.start}..{SCALE.stop - 1}, got {bad}"
             )
+        bad = [r for r in self.ratings if r not in SLIDER]
+        if bad:
+            raise SpokenChecksError(
+                f"--ratings: must be on the slider scale {SLIDER.start}..{SLIDER.stop - 1}, got {bad}"
+            )
 
 
 @dataclass(frozen=True)
@@ -80,7 +116,7 @@ class ClipSpec:
 
     id: str
     language: str
-    kind: str  # "instruction" or "digit"
+    kind: str  # "instruction", "rating" or "digit"
     answer: int | None
     text: str | None
     file: Path | None = None
@@ -139,14 +175,18 @@ def clip_specs(cfg: SpokenChecksConfig, recordings: list[ClipSpec]) -> list[Clip
         for n in cfg.answers:
             text = INSTRUCTION_TEXT[lang].format(n=NUMBER_WORDS[lang][n])
             specs[f"answer-{n}", lang] = ClipSpec(f"answer-{n}", lang, "instruction", n, text)
+        for n in cfg.ratings:
+            text = RATING_TEXT[lang].format(n=number_words(n, lang))
+            specs[rating_id(n), lang] = ClipSpec(rating_id(n), lang, "rating", n, text)
     for rec in recordings:
         specs[rec.id, rec.language] = rec
     return list(specs.values())
 
 
 def parse_clip_option(value: str) -> ClipSpec:
-    """--clip ID:LANG:FILE: a digit clip digit-D, or an instruction clip (answer-N asks for N; another id's
-    answer is unknown to checks.json, and the study definition states it)."""
+    """--clip ID:LANG:FILE: a digit clip digit-D, a rating clip rate-N (asks for N on the slider), or an
+    instruction clip (answer-N asks for N; another id's answer is unknown to checks.json, and the study
+    definition states it)."""
     parts = value.split(":", 2)
     if len(parts) != 3 or not all(parts):
         raise SpokenChecksError(f"--clip {value!r}: expected ID:LANG:FILE, e.g. answer-3:en:my-answer-3.wav")
@@ -161,6 +201,11 @@ def parse_clip_option(value: str) -> ClipSpec:
         if not (digit.isdecimal() and len(digit) == 1):
             raise SpokenChecksError(f"--clip {value!r}: a digit clip's id is digit-0 ... digit-9")
         return ClipSpec(clip_id, lang, "digit", int(digit), None, path)
+    if clip_id.startswith(RATING_PREFIX):
+        number = clip_id.removeprefix(RATING_PREFIX)
+        if not (number.isdecimal() and int(number) in SLIDER and str(int(number)) == number):
+            raise SpokenChecksError(f"--clip {value!r}: a rating clip's id is rate-0 ... rate-100")
+        return ClipSpec(clip_id, lang, "rating", int(number), None, path)
     answer = None
     if clip_id.startswith("answer-") and clip_id.removeprefix("answer-").isdecimal():
         answer = int(clip_id.removeprefix("answer-"))
@@ -247,17 +292,26 @@ def add_spoken_checks_arguments(parser: argparse.ArgumentParser) -> None:
         help="an instruction clip answer-N per answer N on the 1..7 scale (default 2 6, as paper.json uses)",
     )
     parser.add_argument(
+        "--ratings",
+        nargs="*",
+        type=int,
+        default=list(SpokenChecksConfig.ratings),
+        help="a rating clip rate-N per slider value N on 0..100 (default 23 48 81; none with no values)",
+    )
+    parser.add_argument(
         "--clip",
         action="append",
         default=[],
         metavar="ID:LANG:FILE",
         help="a recording of your own instead of synthesis (repeatable): e.g. answer-3:en:answer3.wav, "
-        "digit-7:ja:seven.wav; an instruction clip answer-N asks for N",
+        "digit-7:ja:seven.wav, rate-48:en:rate48.wav; an instruction clip answer-N asks for N",
     )
 
 
 def run_spoken_checks(args: argparse.Namespace) -> int:
-    cfg = SpokenChecksConfig(languages=tuple(args.languages), answers=tuple(args.answers))
+    cfg = SpokenChecksConfig(
+        languages=tuple(args.languages), answers=tuple(args.answers), ratings=tuple(args.ratings)
+    )
     recordings = [parse_clip_option(value) for value in args.clip]
     document = write_spoken_checks(args.out, cfg, recordings)
     n_files = sum(c["source"] == "file" for c in document["clips"])

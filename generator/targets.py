@@ -45,19 +45,25 @@ def matrices_to_euler(m: np.ndarray, orders: Sequence[str]) -> np.ndarray:
     return rotations.unwrap_deg(rotations.matrix_to_euler_joints(m, orders), axis=0)
 
 
-def encode_targets(euler_deg: np.ndarray, orders: Sequence[str], representation: str) -> np.ndarray:
+def encode_targets(
+    euler_deg: np.ndarray, orders: Sequence[str], representation: str, *, unwrap: bool = True
+) -> np.ndarray:
     """One utterance's rotations (F, J, 3) degrees -> network targets (F, J * width) float32.
 
-    euler: unwrapped in time, then each joint angle shifted by a whole number of turns so that its mean over
-    the utterance lies in [-180, 180) (utterances then agree on which turn they are on);
+    euler: with `unwrap`, unwrapped in time, then each joint angle shifted by a whole number of turns so that
+    its mean over the utterance lies in [-180, 180) (utterances then agree on which turn they are on); without
+    it, the angles exactly as given, i.e. as the BVH holds them (the paper's target);
     sixd: the first two columns of each rotation matrix; quat: (w, x, y, z), signs continuous in time with
-    w >= 0 on the first frame.
+    w >= 0 on the first frame. `unwrap` concerns Euler targets only (the others have no turns).
     """
     F, J, _ = euler_deg.shape
     if representation == "euler":
-        unwrapped = rotations.unwrap_deg(euler_deg, axis=0)
-        turns = np.floor((unwrapped.mean(axis=0) + 180.0) / 360.0)  # (J, 3)
-        target = unwrapped - 360.0 * turns
+        if unwrap:
+            unwrapped = rotations.unwrap_deg(euler_deg, axis=0)
+            turns = np.floor((unwrapped.mean(axis=0) + 180.0) / 360.0)  # (J, 3)
+            target = unwrapped - 360.0 * turns
+        else:
+            target = euler_deg
     elif representation == "sixd":
         target = rotations.matrix_to_sixd(euler_to_matrices(euler_deg, orders))
     elif representation == "quat":
@@ -90,13 +96,3 @@ def decode_euler(y: np.ndarray, orders: Sequence[str], representation: str) -> n
     if representation == "euler":
         return np.asarray(y, dtype=np.float64).reshape(y.shape[0], len(orders), 3)
     return matrices_to_euler(decode_matrices(y, orders, representation), orders)
-
-
-def euler_sq_error_sum(pred_deg: np.ndarray, true_deg: np.ndarray) -> float:
-    """Sum of squared angle differences in deg^2, each difference wrapped into [-180, 180).
-
-    The paper's unit (Table 1: MSE of Euler angles) made insensitive to whole turns, so an unwrapped
-    prediction is not charged 360^2 for being one turn away from the file's value.
-    """
-    d = np.mod(pred_deg - true_deg + 180.0, 360.0) - 180.0
-    return float(np.sum(d * d))

@@ -1,34 +1,37 @@
-"""Training of the gesture network: dataset folder + Preset -> runs/NAME/{best.pt, last.pt, config.json, ...}.
+"""Training of the gesture network: dataset folder + Preset -> runs/NAME/{final.pt, best.pt, last.pt, ...}.
 
 Reads utterances through generator/dataset.py (split by utterance, stored in the dataset folder), encodes
 their rotations (generator/targets.py), fits the normaliser on training utterances only, trains
 generator/model.py's network on generator/losses.py's objective, and writes the checkpoints
-(generator/checkpoint.py) that generator/infer.py loads.
+(generator/checkpoint.py) that generator/infer.py loads. The tensors of a split are generator/train_data.py's,
+the history, loss curve and summary generator/train_report.py's.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import logging
 import math
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch.nn.utils.rnn import pad_sequence
 
+from generator import metrics
 from generator.bvh import Motion
-from generator.checkpoint import Normaliser, checkpoint_fields, read_checkpoint, save_checkpoint
+from generator.checkpoint import (
+    CHECKPOINT_VERSION,
+    Normaliser,
+    checkpoint_fields,
+    read_checkpoint,
+    save_checkpoint,
+)
 from generator.dataset import Example, load_examples
 from generator.errors import InputError
-from generator.files import write_text_atomic
 from generator.losses import FKPose, Objective
 from generator.model import GestureNet, frame_mask
 from generator.presets import PRESETS, REPRESENTATION_WIDTH, Preset, get_preset
@@ -41,53 +44,30 @@ from generator.runtime import (
     seed_everything,
 )
 from generator.split import Split, ensure_split
-from generator.targets import decode_euler, encode_targets, euler_sq_error_sum, predicted_joints
+from generator.targets import decode_euler, predicted_joints
+from generator.train_data import (
+    TrainData,
+    batches,
+    collate,
+    constant_channels,
+    split_data,
+    template_frame,
+    windows,
+)
+from generator.train_report import (
+    HISTORY_COLUMNS,
+    TrainResult,
+    loss_unit,
+    plot_history,
+    summary,
+    write_history,
+)
 
 log = logging.getLogger(__name__)
-
-HISTORY_COLUMNS = ("epoch", "train_loss", "val_loss", "val_euler_deg2", "seconds")
 
 
 class TrainError(InputError):
     """A dataset or output folder that training cannot use."""
-
-
-@dataclass
-class _Data:
-    """Tensors of one split, normalised, plus what decoding needs. Lists hold one entry per utterance."""
-
-    names: list[str]
-    features: list[torch.Tensor]  # (T, n_mfcc) normalised
-    targets: list[torch.Tensor]  # (T, n_out) normalised
-    euler_true: list[np.ndarray]  # (T, Jp, 3) the motion's angles, for the deg^2 metric
-
-
-def template_frame(motions: Sequence[Motion]) -> np.ndarray:
-    """The training frame nearest the mean pose (wrap-aware over all rotation angles): (C,) channel values.
-
-    It fills every channel the network does not predict (root and other position channels, excluded joints)
-    with one real, coherent pose instead of an average of Euler angles.
-    """
-    rot = np.concatenate([m.rotations_deg() for m in motions])  # (F, J, 3)
-    rad = np.deg2rad(rot)
-    mean = np.arctan2(np.sin(rad).mean(axis=0), np.cos(rad).mean(axis=0))  # (J, 3) circular mean
-    d = np.mod(rad - mean + np.pi, 2 * np.pi) - np.pi
-    best = int(np.argmin((d * d).sum(axis=(1, 2))))
-    values = np.concatenate([m.values for m in motions])
-    return values[best].astype(np.float64)
-
-
-@dataclass
-class TrainResult:
-    out_dir: Path
-    best_path: Path
-    last_path: Path
-    history: list[dict[str, float]] = field(default_factory=list)
-    best_epoch: int = 0
-    best_val_loss: float = math.inf
-    best_val_euler_deg2: float = math.inf
-    mean_pose_val_euler_deg2: float = math.inf  # the constant training-mean pose, same unit, same frames
-    interrupted: bool = False
 
 
 def train(
@@ -102,12 +82,16 @@ def train(
     resume: bool = False,
     threads: int | None = None,
 ) -> TrainResult:
-    """Train `preset` on the dataset folder; write best.pt, last.pt, config.json, history.csv and loss.png.
+    """Train `preset` on the dataset folder; write final.pt, best.pt, last.pt, config.json, history.csv and
+    loss.png.
 
-    `epochs` overrides the preset's (and extends a resumed run). With `resume`, training continues from
-    out_dir/last.pt with the preset stored there (the given preset must agree apart from epochs). Ctrl-C ends
-    training after saving history and plot; last.pt then holds the last completed epoch. `threads`: torch
-    threads on CPU (default 1, see runtime.cpu_threads).
+    final.pt holds the last epoch's model once training has done every epoch, best.pt the epoch of lowest
+    validation loss, last.pt the latest completed epoch (for --resume); the preset's
+    TrainConfig.model_checkpoint says which of final.pt and best.pt is the run's model. `epochs` overrides
+    the preset's (and extends a resumed run). With `resume`, training continues from out_dir/last.pt with the
+    preset stored there (the given preset must agree apart from epochs). Ctrl-C ends training after saving
+    history and plot; last.pt then holds the last completed epoch. `threads`: torch threads on CPU (default
+    1, see runtime.cpu_threads).
     """
     dataset_dir, out_dir = Path(dataset_dir), Path(out_dir)
     last_path = out_dir / "last.pt"
@@ -118,6 +102,11 @@ def train(
         if not last_path.is_file():
             raise TrainError(f"--resume: {last_path} does not exist")
         resumed = read_checkpoint(last_path)
+        if resumed["format_version"] != CHECKPOINT_VERSION:
+            raise TrainError(
+                f"--resume: {last_path} has checkpoint format {resumed['format_version']}, this version "
+                f"writes {CHECKPOINT_VERSION} (another history layout); start a new run"
+            )
         stored = Preset.from_dict(resumed["preset"])
         if stored.with_options(epochs=preset.train.epochs).to_dict() != preset.to_dict():
             raise TrainError(
@@ -148,53 +137,53 @@ def _train(
     progress: bool,
     resumed: dict[str, Any] | None,
 ) -> TrainResult:
-    last_path, best_path = out_dir / "last.pt", out_dir / "best.pt"
+    last_path, best_path, final_path = out_dir / "last.pt", out_dir / "best.pt", out_dir / "final.pt"
     shuffle = seed_everything(seed)
 
     split, train_ex, val_ex = _prepare(dataset_dir, preset, progress)
     skeleton = train_ex[0].motion.skeleton
     joints = predicted_joints(skeleton, preset)
     orders = [skeleton.rotation_order(j) for j in joints]
-    rep = preset.target.representation
-    train_data, norm = _split_data(train_ex, joints, orders, rep, None)
+    target = preset.target
+    rep = target.representation
+    train_data, norm = split_data(train_ex, joints, orders, target, None, keep_angles=False)
     template = template_frame([ex.motion for ex in train_ex])
     template_motion = Motion(skeleton, train_ex[0].motion.frame_time_s, template[None, :])
-    fk = FKPose.of(template_motion, joints, device) if preset.target.fk_loss_weight > 0 else None
+    fk = FKPose.of(template_motion, joints, device) if target.fk_loss_weight > 0 else None
     if resumed is not None:
         norm = Normaliser.from_dict(resumed["normaliser"])
-        train_data, _ = _split_data(train_ex, joints, orders, rep, norm)
-    val_data, _ = _split_data(val_ex, joints, orders, rep, norm)
+        train_data, _ = split_data(train_ex, joints, orders, target, norm, keep_angles=False)
+    val_data, _ = split_data(val_ex, joints, orders, target, norm, keep_angles=True)
     norm = norm.to(device)
     objective = Objective(preset, norm, orders, fk)
     if fk is not None and resumed is None:
         with torch.no_grad():  # positions' spread over the training set: one sample batch is enough
-            x, y, lengths = _collate(train_data, list(range(min(len(train_data.names), 16))), device)
+            x, y, lengths = collate(train_data, list(range(min(len(train_data.names), 16))), device)
             pos = objective.positions(y.to(device))[frame_mask(lengths, x.shape[1])]  # (N, J, 3)
             norm.position_scale = float(pos.std(dim=0).pow(2).mean().sqrt().clamp(min=1e-6))
 
-    n_out = len(joints) * preset.target.width
+    # what the optimiser steps on: whole utterances, or (TrainConfig.window_frames) windows cut from them
+    window = preset.train.window_frames
+    fit_data = train_data if window is None else windows(train_data, window, preset.features.context)
+    n_out = len(joints) * target.width
     model = GestureNet(
         preset.model, n_mfcc=preset.features.n_mfcc, context=preset.features.context, n_out=n_out
     ).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=preset.train.learning_rate)
 
-    # the constant mean pose of the training set, in the paper's unit on the validation frames
-    mean_euler = decode_euler(norm.output_mean.cpu().numpy()[None, :], orders, rep)  # (1, Jp, 3)
-    mean_pose_deg2 = sum(euler_sq_error_sum(mean_euler, e) for e in val_data.euler_true) / sum(
-        e.size for e in val_data.euler_true
-    )
+    # the constant training-mean predictor, in both Euler units on the validation frames
+    mean_pose = _euler_errors(
+        [np.broadcast_to(train_data.target_mean, (len(t), n_out)) for t in val_data.targets],
+        val_data, rep, orders,
+    )  # fmt: skip
     history: list[dict[str, float]] = []
-    start_epoch, best_val, best_epoch, best_deg2 = 1, math.inf, 0, math.inf
+    start_epoch, best_val, best_epoch = 1, math.inf, 0
     if resumed is not None:
         model.load_state_dict(resumed["model_state"])
         optimizer.load_state_dict(resumed["optimizer_state"])
         history = [dict(zip(HISTORY_COLUMNS, row, strict=True)) for row in resumed["history"]]
         start_epoch = int(resumed["epoch"]) + 1
-        best_val, best_epoch, best_deg2 = (
-            resumed["best_val_loss"],
-            resumed["best_epoch"],
-            resumed["best_val_euler_deg2"],
-        )
+        best_val, best_epoch = resumed["best_val_loss"], resumed["best_epoch"]
         torch.set_rng_state(resumed["rng"]["torch"])
         shuffle.set_state(resumed["rng"]["shuffle"])
 
@@ -207,7 +196,8 @@ def _train(
         seed=seed,
         dataset=str(dataset_dir.resolve()),
         split={"train": list(split.train), "val": list(split.val), "test": list(split.test)},
-        mean_pose_deg2=mean_pose_deg2,
+        mean_pose=mean_pose,
+        constant_channels=constant_channels(train_ex),
     )
     config = {k: v for k, v in base.items() if k not in {"normaliser", "template_values", "skeleton"}}
     config["device"] = str(device)
@@ -221,16 +211,18 @@ def _train(
             "history": [[float(h[c]) for c in HISTORY_COLUMNS] for h in history],
             "best_epoch": best_epoch,
             "best_val_loss": best_val,
-            "best_val_euler_deg2": best_deg2,
             "rng": {"torch": torch.get_rng_state(), "shuffle": shuffle.get_state()},
         }
 
     n_epochs = preset.train.epochs
+    unit = loss_unit(target)
     log.info(
-        "%s: %d training / %d validation utterances (%d / %d frames at %g fps), %d joints x %s on %s; "
-        "mean-pose validation Euler MSE %.1f deg^2",
+        "%s: %d training / %d validation utterances (%d / %d frames at %g fps)%s, %d joints x %s on %s; "
+        "loss in %s; mean-pose validation Euler MSE %.1f deg^2 (wrapped %.1f)",
         preset.name, len(train_data.names), len(val_data.names), sum(len(f) for f in train_data.features),
-        sum(len(f) for f in val_data.features), preset.features.fps, len(joints), rep, device, mean_pose_deg2,
+        sum(len(f) for f in val_data.features), preset.features.fps,
+        "" if window is None else f", trained as {len(fit_data.names)} windows of <= {window} frames",
+        len(joints), rep, device, unit, *mean_pose,
     )  # fmt: skip
     interrupted = False
     with deterministic_algorithms():
@@ -239,36 +231,46 @@ def _train(
                 t0 = time.perf_counter()
                 model.train()
                 loss_sum, frames = 0.0, 0
-                batches = _batches(len(train_data.names), preset.train.batch_size, shuffle)
-                bar = progress_bar(batches, enabled=progress, desc=f"epoch {epoch}/{n_epochs}", leave=False)
+                order = batches(len(fit_data.names), preset.train.batch_size, shuffle)
+                bar = progress_bar(order, enabled=progress, desc=f"epoch {epoch}/{n_epochs}", leave=False)
                 for idx in bar:
-                    x, y, lengths = _collate(train_data, idx, device)
-                    s, n = objective(model(x, lengths), y, frame_mask(lengths, x.shape[1]))
+                    x, y, lengths = collate(fit_data, idx, device)
+                    pred = model(x, lengths, with_context=fit_data.context > 0)
+                    s, n = objective(pred, y, frame_mask(lengths, y.shape[1]))
                     optimizer.zero_grad(set_to_none=True)
                     (s / n).backward()
                     if preset.train.grad_clip_norm is not None:
-                        torch.nn.utils.clip_grad_norm_(model.parameters(), preset.train.grad_clip_norm)
+                        clip_gradient_norm(model.parameters(), preset.train.grad_clip_norm)
                     optimizer.step()
                     loss_sum, frames = loss_sum + float(s.detach()), frames + n
-                val_loss, val_deg2 = _evaluate(
+                val_loss, val_mse, val_wrapped = _evaluate(
                     model, val_data, objective, norm, preset.train.batch_size, device
                 )
                 row = {
                     "epoch": epoch,
                     "train_loss": loss_sum / frames,
                     "val_loss": val_loss,
-                    "val_euler_deg2": val_deg2,
+                    "val_euler_mse_deg2": val_mse,
+                    "val_wrapped_euler_mse_deg2": val_wrapped,
                     "seconds": time.perf_counter() - t0,
                 }
                 history.append(row)
+                if not math.isfinite(val_loss) and all(math.isfinite(h["val_loss"]) for h in history[:-1]):
+                    log.warning(
+                        "epoch %d: the validation loss is %s: the network has diverged (training goes on, as "
+                        "the preset asks; best.pt keeps the last finite epoch)", epoch, val_loss,
+                    )  # fmt: skip
                 if val_loss < best_val:
-                    best_val, best_epoch, best_deg2 = val_loss, epoch, val_deg2
+                    best_val, best_epoch = val_loss, epoch
                     save_checkpoint(best_path, state(epoch))
                 save_checkpoint(last_path, state(epoch))
-                _write_history(out_dir, history)
+                if epoch == n_epochs:
+                    save_checkpoint(final_path, state(epoch))
+                write_history(out_dir, history)
                 log.info(
-                    "epoch %d/%d  train %.4g  val %.4g  val_euler_deg2 %.1f  %.1f s",
-                    epoch, n_epochs, row["train_loss"], val_loss, val_deg2, row["seconds"],
+                    "epoch %d/%d  train_loss %.4g  val_loss %.4g (%s)  val_euler_mse_deg2 %.2f  "
+                    "val_wrapped_euler_mse_deg2 %.2f  %.1f s",
+                    epoch, n_epochs, row["train_loss"], val_loss, unit, val_mse, val_wrapped, row["seconds"],
                 )  # fmt: skip
         except KeyboardInterrupt:
             interrupted = True
@@ -277,85 +279,84 @@ def _train(
                 save_checkpoint(last_path, state(done))
             log.warning("interrupted: %s holds epoch %d; --resume continues from it", last_path, done)
     if history:
-        _write_history(out_dir, history)
-        _plot_history(out_dir, history, f"{preset.name} (seed {seed})")
+        write_history(out_dir, history)
+        plot_history(out_dir, history, f"{preset.name} (seed {seed})", unit)
+    finished = bool(history) and int(history[-1]["epoch"]) == n_epochs and final_path.is_file()
+    final = final_path if finished else None
     return TrainResult(
         out_dir=out_dir,
         best_path=best_path,
         last_path=last_path,
+        final_path=final,
+        model_path=final if preset.train.model_checkpoint == "final" else (best_path if best_epoch else None),
         history=history,
         best_epoch=best_epoch,
         best_val_loss=best_val,
-        best_val_euler_deg2=best_deg2,
-        mean_pose_val_euler_deg2=mean_pose_deg2,
+        mean_pose_val_euler_mse_deg2=mean_pose[0],
+        mean_pose_val_wrapped_euler_mse_deg2=mean_pose[1],
         interrupted=interrupted,
     )
 
 
-def _batches(n: int, batch_size: int, generator: torch.Generator | None) -> list[list[int]]:
-    order = torch.randperm(n, generator=generator).tolist() if generator is not None else list(range(n))
-    return [order[i : i + batch_size] for i in range(0, n, batch_size)]
+def clip_gradient_norm(parameters: Iterable[torch.nn.Parameter], max_norm: float) -> float:
+    """Scale the gradients down so that their global L2 norm is at most `max_norm`; -> the norm before.
+
+    torch.nn.utils.clip_grad_norm_ sums float32 squares, which overflow for gradients above ~1.8e19; its
+    scale max_norm / inf then zeroes the whole gradient (or makes it NaN). Here torch's own computation runs
+    while its norm is finite (so runs that clipped before, such as `demo`'s, are unchanged), and otherwise the
+    norm is taken in float64 of the gradients divided by their largest magnitude, which cannot overflow. A
+    gradient that holds inf or NaN itself cannot be clipped: it is left as it is and the norm returned is inf
+    or NaN.
+    """
+    params = [p for p in parameters if p.grad is not None]
+    if not params:
+        return 0.0
+    grads = [p.grad for p in params]
+    total = torch.nn.utils.get_total_norm(grads)
+    if torch.isfinite(total):
+        torch.nn.utils.clip_grads_with_norm_(params, max_norm, total)
+        return float(total)
+    peak = max(float(g.detach().abs().max()) for g in grads)
+    if not math.isfinite(peak):
+        return peak
+    norm = peak * math.sqrt(sum(float((g.detach().double() / peak).square().sum()) for g in grads))
+    for g in grads:  # in two factors, each far from float32's limits: g / peak is in [-1, 1]
+        g.div_(peak).mul_(max_norm * (peak / norm))
+    return norm
 
 
-def _collate(data: _Data, idx: list[int], device: torch.device):
-    x = pad_sequence([data.features[i] for i in idx], batch_first=True).to(device)  # (B, T, n_mfcc)
-    y = pad_sequence([data.targets[i] for i in idx], batch_first=True).to(device)  # (B, T, n_out)
-    lengths = torch.tensor([len(data.features[i]) for i in idx], dtype=torch.long)
-    return x, y, lengths.to(device)
+def _euler_errors(
+    outputs: Sequence[np.ndarray], data: TrainData, rep: str, orders: Sequence[str]
+) -> tuple[float, float]:
+    """De-normalised outputs (T, n_out), one per validation utterance -> (metrics.euler_mse_deg2 of their
+    Euler angles against the Euler target, NaN for other targets; metrics.wrapped_euler_mse_deg2 against
+    the recorded angles). Pooled over all frames."""
+    if data.euler_true is None:
+        raise TrainError("the Euler errors need the validation data's angles (keep_angles=True)")
+    pred = np.concatenate([decode_euler(y, orders, rep) for y in outputs])  # (N, Jp, 3)
+    mse = math.nan
+    if data.euler_target is not None:
+        mse = metrics.euler_mse_deg2(pred, np.concatenate(data.euler_target))
+    return mse, metrics.wrapped_euler_mse_deg2(pred, np.concatenate(data.euler_true))
 
 
-def _evaluate(model, data: _Data, objective: Objective, norm: Normaliser, batch_size: int, device) -> tuple:
-    """-> (val loss, val Euler MSE in deg^2) over all real validation frames."""
+def _evaluate(
+    model, data: TrainData, objective: Objective, norm: Normaliser, batch_size: int, device
+) -> tuple:
+    """-> (val loss, val euler_mse_deg2, val wrapped_euler_mse_deg2) over all real validation frames."""
     model.eval()
-    loss_sum, frames, sq_sum, n_angles = 0.0, 0, 0.0, 0
+    loss_sum, frames = 0.0, 0
+    outputs: list[np.ndarray] = [np.empty(0)] * len(data.names)
     with torch.no_grad():
-        for idx in _batches(len(data.names), batch_size, None):
-            x, y, lengths = _collate(data, idx, device)
+        for idx in batches(len(data.names), batch_size, None):
+            x, y, lengths = collate(data, idx, device)
             pred = model(x, lengths)
             s, n = objective(pred, y, frame_mask(lengths, x.shape[1]))
             loss_sum, frames = loss_sum + float(s.detach()), frames + n
             denorm = (pred * norm.output_std + norm.output_mean).cpu().numpy()
             for k, i in enumerate(idx):
-                T = int(lengths[k])
-                euler = decode_euler(denorm[k, :T], objective.orders, objective.rep)
-                sq_sum += euler_sq_error_sum(euler, data.euler_true[i])
-                n_angles += data.euler_true[i].size
-    return loss_sum / frames, sq_sum / n_angles
-
-
-def _write_history(out_dir: Path, history: list[dict[str, float]]) -> None:
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=HISTORY_COLUMNS)
-    writer.writeheader()
-    writer.writerows(history)
-    write_text_atomic(out_dir / "history.csv", text.getvalue())  # rewritten every epoch: never half of it
-
-
-def _plot_history(out_dir: Path, history: list[dict[str, float]], title: str) -> Path:
-    # imported here: the file-only backend must be chosen before pyplot is first imported
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
-
-    path = out_dir / "loss.png"
-    epochs = [h["epoch"] for h in history]
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot(epochs, [h["train_loss"] for h in history], label="train loss (normalised)")
-    ax.plot(epochs, [h["val_loss"] for h in history], label="validation loss (normalised)")
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("loss")
-    ax.set_yscale("log")
-    ax2 = ax.twinx()
-    ax2.plot(epochs, [h["val_euler_deg2"] for h in history], "k--", label="validation Euler MSE (deg²)")
-    ax2.set_ylabel("deg²")
-    lines = ax.get_lines() + ax2.get_lines()
-    ax.legend(lines, [ln.get_label() for ln in lines], loc="upper right", fontsize=8)
-    ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+                outputs[i] = denorm[k, : int(lengths[k])]
+    return (loss_sum / frames, *_euler_errors(outputs, data, objective.rep, objective.orders))
 
 
 def _prepare(dataset_dir: Path, preset: Preset, progress: bool) -> tuple[Split, list[Example], list[Example]]:
@@ -368,27 +369,6 @@ def _prepare(dataset_dir: Path, preset: Preset, progress: bool) -> tuple[Split, 
     train_ex = load_examples(dataset_dir, preset.features, split.train, progress=progress)
     val_ex = load_examples(dataset_dir, preset.features, split.val, progress=progress)
     return split, train_ex, val_ex
-
-
-def _split_data(
-    examples: Sequence[Example],
-    joints: Sequence[int],
-    orders: Sequence[str],
-    rep: str,
-    norm: Normaliser | None,
-) -> tuple[_Data, Normaliser]:
-    feats = [ex.features for ex in examples]
-    euler = [ex.motion.rotations_deg()[:, list(joints)] for ex in examples]  # (T, Jp, 3)
-    targets = [encode_targets(e, orders, rep) for e in euler]
-    if norm is None:
-        norm = Normaliser.fit(feats, targets)
-    data = _Data(
-        names=[ex.name for ex in examples],
-        features=[(torch.as_tensor(f) - norm.input_mean) / norm.input_std for f in feats],
-        targets=[(torch.as_tensor(t) - norm.output_mean) / norm.output_std for t in targets],
-        euler_true=euler,
-    )
-    return data, norm
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -418,9 +398,5 @@ def run_train(args: argparse.Namespace) -> int:
         args.dataset, preset, args.out, seed=args.seed, epochs=args.epochs, device=args.device,
         progress=not args.no_progress, resume=args.resume, threads=args.threads,
     )  # fmt: skip
-    print(
-        f"best epoch {result.best_epoch}: val {result.best_val_loss:.4g}, val Euler MSE "
-        f"{result.best_val_euler_deg2:.1f} deg^2 (mean pose {result.mean_pose_val_euler_deg2:.1f})\n"
-        f"checkpoint {result.best_path}\nloss curve {result.out_dir / 'loss.png'}"
-    )
+    print(summary(result, preset))
     return 130 if result.interrupted else 0

@@ -186,25 +186,31 @@ class Skeleton:
         except KeyError:
             raise BVHError(f"no joint named {name!r} in this skeleton of {self.n_joints} joints") from None
 
-    def difference(self, other: Skeleton, *, offsets_atol: float = 1e-6) -> str | None:
-        """The first way `other` differs from this skeleton (names, parents, channels, offsets), or None."""
+    def difference(
+        self, other: Skeleton, *, offsets_atol: float = 1e-6, channels: bool = True, other_label: str = ""
+    ) -> str | None:
+        """The first way `other` differs from this skeleton (names, parents, channels unless `channels` is
+        False, offsets beyond offsets_atol), or None; `other`'s values are prefixed with `other_label` (e.g.
+        "the reference's ")."""
+        theirs = other_label
         if self.names != other.names:
             if self.n_joints != other.n_joints:
-                return f"{self.n_joints} joints vs {other.n_joints}"
+                return f"{self.n_joints} joints vs {theirs}{other.n_joints}"
             j = next(j for j, (a, b) in enumerate(zip(self.names, other.names, strict=True)) if a != b)
-            return f"joint {j} is {self.names[j]!r} vs {other.names[j]!r}"
+            return f"joint {j} is {self.names[j]!r} vs {theirs}{other.names[j]!r}"
         if not np.array_equal(self.parents, other.parents):
             j = int(np.flatnonzero(self.parents != other.parents)[0])
-            return f"joint {self.names[j]!r} has parent {int(self.parents[j])} vs {int(other.parents[j])}"
+            mine, their = int(self.parents[j]), int(other.parents[j])
+            return f"joint {self.names[j]!r} has parent {mine} vs {theirs}{their}"
         for name, a, b in zip(self.names, self.channels, other.channels, strict=True):
-            if a != b:
-                return f"joint {name!r} has channels {' '.join(a)} vs {' '.join(b)}"
+            if channels and a != b:
+                return f"joint {name!r} has channels {' '.join(a)} vs {theirs}{' '.join(b)}"
         gap = np.abs(self.offsets - other.offsets).max(axis=1)
         if (gap > offsets_atol).any():
             j = int(np.argmax(gap))
             return (
-                f"joint {self.names[j]!r} has offset {self.offsets[j].tolist()} vs "
-                f"{other.offsets[j].tolist()} (differs by {gap[j]:.3g} > {offsets_atol:g})"
+                f"joint {self.names[j]!r} has offset {self.offsets[j].tolist()} vs {theirs}"
+                f"{other.offsets[j].tolist()} (differs by {gap[j]:.3g} > {offsets_atol:g} units)"
             )
         return None
 

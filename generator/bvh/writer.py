@@ -12,17 +12,33 @@ from generator.bvh.motion import Motion
 from generator.bvh.skeleton import BVHError
 from generator.files import atomic_path
 
+# Frames formatted per pass when writing the MOTION section
+WRITE_STRETCH_FRAMES = 2048
+
 
 def _num(x: float) -> str:
     """Shortest exact decimal, no exponent (some readers reject '1e-05')."""
     return np.format_float_positional(float(x), trim="-")
 
 
-def write_bvh(motion: Motion, path: str | os.PathLike[str], *, precision: int = 6) -> None:
+def write_bvh(
+    motion: Motion, path: str | os.PathLike[str], *, precision: int = 6, width: int | None = None
+) -> None:
     """Write `motion` as a BVH file (LF line ends, tab indents); values with `precision` decimals, offsets and
-    frame time exactly. The file is written beside its destination and moved into place when complete."""
+    frame time exactly. With `width`, every value is right-aligned in that many characters (padded with
+    spaces), so that every frame line has the same length; a value that does not fit is an error. The file
+    is written beside its destination and moved into place when complete."""
     if not isinstance(precision, int) or not 0 <= precision <= 17:
         raise BVHError(f"precision must be an int from 0 to 17 decimals, got {precision!r}")
+    if width is not None:
+        if not isinstance(width, int) or width < 1:
+            raise BVHError(f"width must be an int >= 1 characters, got {width!r}")
+        widest = max(len(f"{v:.{precision}f}") for v in (motion.values.min(), motion.values.max()))
+        if widest > width:
+            raise BVHError(
+                f"{path}: a value needs {widest} characters with {precision} decimals, more than "
+                f"width {width}"
+            )
     sk = motion.skeleton
     children: list[list[int]] = [[] for _ in range(sk.n_joints)]
     for j, p in enumerate(sk.parents):
@@ -53,14 +69,16 @@ def write_bvh(motion: Motion, path: str | os.PathLike[str], *, precision: int = 
     for root in sk.roots:
         emit(root, 0)
     out += ["MOTION", f"Frames: {motion.n_frames}", f"Frame Time: {_num(motion.frame_time_s)}"]
-    row_format = " ".join([f"%.{precision}f"] * sk.n_channels)
-    # One C-level formatting pass over all frames: far faster than a Python loop per row.
-    body = "\n".join([row_format] * motion.n_frames) % tuple(motion.values.ravel().tolist())
+    row_format = " ".join([f"%{width or ''}.{precision}f"] * sk.n_channels) + "\n"
     try:
         with atomic_path(path) as partial, open(partial, "w", encoding="utf-8", newline="\n") as f:
             f.write("\n".join(out))
             f.write("\n")
-            f.write(body)
-            f.write("\n")
+            # one C-level formatting pass per stretch of frames (far faster than a Python loop per row);
+            # stretches, so that the Python floats and text of 10 minutes of motion (~0.5 GB) never exist
+            # all at once
+            for start in range(0, motion.n_frames, WRITE_STRETCH_FRAMES):
+                rows = motion.values[start : start + WRITE_STRETCH_FRAMES]
+                f.write((row_format * len(rows)) % tuple(rows.ravel().tolist()))
     except OSError as exc:
         raise BVHError(f"{path}: cannot write: {exc.strerror or exc}") from exc
