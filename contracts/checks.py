@@ -16,11 +16,20 @@ CHECKS_NAME = "checks.json"
 CHECKS_SCHEMA_VERSION = 1
 DIGITS = tuple(range(10))
 DIGIT_PREFIX = "digit-"
+# a rating clip asks for one value of a slider page's 0-100 scale (HEMVIP-style checks): rate-0 ... rate-100
+RATING_PREFIX = "rate-"
+RATING_VALUES = range(0, 101)
+RESERVED_PREFIXES = {DIGIT_PREFIX: "digit", RATING_PREFIX: "rating"}
 
 
 def digit_id(digit: int) -> str:
     """The clip id of a spoken digit: digit-0 ... digit-9."""
     return f"{DIGIT_PREFIX}{digit}"
+
+
+def rating_id(value: int) -> str:
+    """The clip id of a rating check asking for `value` on the 0-100 slider: rate-0 ... rate-100."""
+    return f"{RATING_PREFIX}{value}"
 
 
 def checks_problems(document: object, *, source: str = CHECKS_NAME) -> list[str]:
@@ -71,10 +80,22 @@ def _cross_field_problems(document: dict[str, Any], source: str) -> list[str]:
                 )
             elif isinstance(language, str) and sr:
                 digit_rates.setdefault(language, {})[answer] = sr
-        if kind == "instruction" and isinstance(clip_id, str) and clip_id.startswith(DIGIT_PREFIX):
+        if (
+            kind == "rating"
+            and isinstance(clip_id, str)
+            and (answer is None or answer not in RATING_VALUES or clip_id != rating_id(answer))
+        ):
             problems.append(
-                f"{where}.id: {clip_id!r}: ids starting with {DIGIT_PREFIX!r} are the digit clips'"
+                f"{where}: a rating clip has id rate-N and answer N "
+                f"({RATING_VALUES.start}..{RATING_VALUES.stop - 1}), got id {clip_id!r} and answer "
+                f"{clip.get('answer')!r}"
             )
+        if kind == "instruction" and isinstance(clip_id, str):
+            for prefix, owner in RESERVED_PREFIXES.items():
+                if clip_id.startswith(prefix):
+                    problems.append(
+                        f"{where}.id: {clip_id!r}: ids starting with {prefix!r} are the {owner} clips'"
+                    )
         duration_s = clip.get("duration_s")
         if (
             isinstance(duration_s, int | float)

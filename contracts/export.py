@@ -1,5 +1,6 @@
 """The study's export contracts (docs/export.md): each file is a JSON Schema of one row, its columns in order
-with type, allowed values and meaning. The ratings (export.schema.json) are what analysis reads; the trials
+with type, allowed values and meaning. The ratings (export.schema.json) are what analysis reads, with the data
+dictionary beside them (dictionary.schema.json: the protocol, scale, conditions, questions); the trials
 file (trials.schema.json: the playback behind each trial) and the recruitment file (recruitment.schema.json:
 the recruitment ids, kept apart from the ratings) are written beside it. The study's writers, the data
 dictionary and the analysis's reader take their columns here.
@@ -16,6 +17,9 @@ from contracts.validation import load_schema, schema_problems
 SCHEMA_FILE = "export.schema.json"
 TRIALS_SCHEMA_FILE = "trials.schema.json"
 RECRUITMENT_SCHEMA_FILE = "recruitment.schema.json"
+DICTIONARY_SCHEMA_FILE = "dictionary.schema.json"
+DICTIONARY_SUFFIX = ".dictionary.json"  # X.dictionary.json beside X.csv
+DICTIONARY_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -103,3 +107,8 @@ def row_problems(row: Sequence[Any] | dict[str, Any], schema_file: str, *, sourc
 def export_row_problems(row: Sequence[Any] | dict[str, Any], *, source: str = "ratings export") -> list[str]:
     """How one ratings row breaks export.schema.json (integers as int); [] when it is valid."""
     return row_problems(row, SCHEMA_FILE, source=source)
+
+
+def dictionary_problems(document: object, *, source: str = "data dictionary") -> list[str]:
+    """How a parsed X.dictionary.json breaks dictionary.schema.json, one line each; [] when it is valid."""
+    return schema_problems(document, DICTIONARY_SCHEMA_FILE, source=source)

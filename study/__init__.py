@@ -127,7 +127,8 @@ def create_app(test_config: dict | None = None) -> Flask:
         app.cli.add_command(command)
     errors.register_error_handlers(app)
     app.jinja_env.globals["t"] = i18n.t
-    app.jinja_env.globals["player_module_urls"] = trial_page.module_urls  # prefetched by templates/base.html
+    # the running protocol's trial page modules, prefetched by templates/base.html
+    app.jinja_env.globals["player_module_urls"] = trial_page.prefetch_module_urls
 
     @app.before_request
     def _require_secret_key():

@@ -1,6 +1,6 @@
-"""Starting a participation in the active study (study/active.py): the least-filled list, the reservation, the
-realised trials (the rating trials, and a page per in-trial attention check showing the figures of the trial
-before it) and the sound check's number.
+"""Starting a participation in the active study (study/active.py): the least-filled list (over every group's
+lists), the reservation, the realised pages of study/plan.py (rating pages with their slots, check slots, a
+page per in-trial attention check) and the sound check's number.
 
 Allocation is one database transaction (BEGIN IMMEDIATE on SQLite, SELECT ... FOR UPDATE of the study row on
 PostgreSQL), so that several server processes starting participants at once still fill the lists evenly.
@@ -17,8 +17,9 @@ from sqlalchemy.orm import Session
 from study.active import ActiveStudy
 from study.checks import draw_number
 from study.db import write_transaction
-from study.design import POSITIONS, arrangements, trial_order
 from study.models import Participant, Stimulus, Study, Trial, TrialSlot, Utterance, utcnow
+from study.plan import plan_pages, utterance_order
+from study.protocols import SLIDERS
 
 
 class AllocationError(ValueError):
@@ -93,17 +94,22 @@ def start_participant(
         )
         fill = list_fill(session, study.pk, definition.n_lists, now)
         list_id = min(range(definition.n_lists), key=lambda p: (fill[p], p))
+        group, list_index = definition.list_group(list_id)
         seed = secrets.randbits(31)
-        order = trial_order(seed, definition.n_trials)
+        utterances = session.scalars(
+            select(Utterance).where(Utterance.study_pk == study.pk).order_by(Utterance.manifest_index)
+        ).all()
+        pages = plan_pages(definition, group, list_index, seed, len(utterances))
         participant = Participant(
             study_pk=study.pk,
             public_id=secrets.token_urlsafe(16),
             recruitment_id=recruitment_id,
             recruitment_study_id=recruitment_study_id,
             recruitment_session_id=recruitment_session_id,
+            group_id=group.id,
             list_id=list_id,
             seed=seed,
-            trial_order=order,
+            trial_order=utterance_order(pages),
             language=language,
             status="active",
             started_at=now,
@@ -116,36 +122,27 @@ def start_participant(
             consent_nonce=consent_nonce,
         )
         session.add(participant)
-        utterances = session.scalars(
-            select(Utterance).where(Utterance.study_pk == study.pk).order_by(Utterance.manifest_index)
-        ).all()
         stimuli = {
-            (s.utterance_pk, s.condition): s
+            (s.utterance_pk, s.condition): s.id
             for s in session.scalars(
                 select(Stimulus).join(Utterance).where(Utterance.study_pk == study.pk)
             ).all()
         }
-        # per utterance: (l, c, r); design R draws them from the participant's seed, the others ignore it
-        layout = arrangements(definition.design, list_id, definition.n_trials, seed=seed)
-        # an in-trial check shows the figures of the rating trial just before it, with its spoken instruction
-        pages = [(trial_index, u, None) for trial_index, u in enumerate(order)]
-        pages += [
-            (definition.n_trials + k, order[check.after_n_trials - 1], check.id)
-            for k, check in enumerate(definition.trial_checks)
-        ]
+        # a slider slot has audio of its own: the segment's speech (if the group plays it) or a check's clip
+        slot_audio = definition.protocol == SLIDERS
         session.flush()  # the participant's id, for the bulk inserts below
-        # two bulk INSERTs rather than 60 ORM objects: allocation holds the study-wide lock, so keep it short
+        # two bulk INSERTs rather than many ORM objects: allocation holds the study-wide lock; keep it short
         trial_ids = session.scalars(
             insert(Trial).returning(Trial.id, sort_by_parameter_order=True),
             [
                 {
                     "participant_pk": participant.id,
-                    "trial_index": trial_index,
-                    "utterance_pk": utterances[u].id,
+                    "trial_index": page.trial_index,
+                    "utterance_pk": utterances[page.utterance].id,
                     "audio_token": secrets.token_urlsafe(18),
-                    "check_id": check_id,
+                    "check_id": page.check_id,
                 }
-                for trial_index, u, check_id in pages
+                for page in pages
             ],
         ).all()
         session.execute(
@@ -153,13 +150,17 @@ def start_participant(
             [
                 {
                     "trial_pk": trial_id,
-                    "slot": slot,
-                    "position": POSITIONS[slot],
-                    "stimulus_pk": stimuli[(utterances[u].id, definition.conditions[condition_index])].id,
+                    "slot": k,
+                    "position": slot.position,
+                    "stimulus_pk": stimuli[(utterances[page.utterance].id, slot.condition)],
                     "media_token": secrets.token_urlsafe(18),
+                    "audio_token": secrets.token_urlsafe(18)
+                    if slot_audio and (group.audio or slot.check_id is not None)
+                    else None,
+                    "check_id": slot.check_id,
                 }
-                for trial_id, (_, u, _) in zip(trial_ids, pages, strict=True)
-                for slot, condition_index in enumerate(layout[u])
+                for trial_id, page in zip(trial_ids, pages, strict=True)
+                for k, slot in enumerate(page.slots)
             ],
         )
         return participant.public_id

@@ -30,7 +30,7 @@ class Clip:
 
     id: str
     language: str
-    kind: str  # "instruction" or "digit"
+    kind: str  # "instruction", "rating" or "digit"
     answer: int | None
     path: str
     sr: int
@@ -91,8 +91,8 @@ def _wav_problems(path: Path, where: str, clip: dict[str, Any]) -> list[str]:
 
 
 def _definition_problems(document: dict[str, Any], definition: StudyDefinition, src: str) -> list[str]:
-    """The clips the definition needs, per language: the ten digits, and each in-trial check's instruction
-    asking for the check's answer."""
+    """The clips the definition needs, per language: the ten digits, each in-trial check's instruction and
+    each check slot's rating clip, asking for the check's answer."""
     by_key = {(c["id"], c["language"]): c for c in document["clips"]}
     problems = []
     for lang in definition.languages:
@@ -102,13 +102,15 @@ def _definition_problems(document: dict[str, Any], definition: StudyDefinition, 
                 f"{src}: clips: the sound check needs the ten digits in {lang!r}; missing {missing}"
             )
     for i, check in enumerate(definition.attention_checks):
-        if check.kind != "trial":
+        if check.kind == "page":
             continue
+        # an in-trial check's voice asks for one answer to every question; a slot's, for one slider value
+        kind = "instruction" if check.kind == "trial" else "rating"
         for lang in definition.languages:
             clip = by_key.get((check.clip, lang))
             where = f"{definition.source}: attention_checks[{i}]"
-            if clip is None or clip["kind"] != "instruction":
-                problems.append(f"{where}.clip: {src} has no instruction clip {check.clip!r} in {lang!r}")
+            if clip is None or clip["kind"] != kind:
+                problems.append(f"{where}.clip: {src} has no {kind} clip {check.clip!r} in {lang!r}")
             elif clip["answer"] is not None and clip["answer"] != check.answer:
                 problems.append(
                     f"{where}.answer: {check.answer}, but clip {check.clip!r} in {lang!r} asks for "
@@ -126,6 +128,8 @@ def read_checks(folder: Path, definition: StudyDefinition) -> tuple[dict[str, An
         needs = ["the sound check's spoken digits"]
         if definition.trial_checks:
             needs.append(f"the in-trial checks' clips {[c.clip for c in definition.trial_checks]}")
+        if definition.slot_checks:
+            needs.append(f"the check slots' clips {[c.clip for c in definition.slot_checks]}")
         return None, [
             f"{src}: no such file: the study definition needs {' and '.join(needs)}; write them with "
             f"`python -m generator spoken-checks -o {folder}`"

@@ -95,19 +95,24 @@ def load_stimuli_command(manifest: Path, definition_path: Path | None, replace: 
     "--out",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
-    help="the CSV to write; OUT.dictionary.md and OUT.trials.csv are written beside it",
+    help="the CSV to write; OUT.dictionary.json, OUT.dictionary.md and OUT.trials.csv are written beside it",
+)
+@click.option(
+    "--group",
+    default=None,
+    help="only the participants of this group of the definition (e.g. human-likeness), as its own study",
 )
 @with_appcontext
 @reported
-def export_command(legacy_out: Path | None, out: Path | None) -> None:
-    """Write the ratings of the active study to a CSV (-o FILE), its data dictionary and the trials file
-    (the playback behind each trial page) beside it."""
+def export_command(legacy_out: Path | None, out: Path | None, group: str | None) -> None:
+    """Write the ratings of the active study to a CSV (-o FILE), its data dictionaries (JSON for the analysis,
+    Markdown for people) and the trials file (the playback behind each trial page) beside it."""
     if legacy_out is not None and out is not None and legacy_out != out:
         raise click.UsageError(f"two output files given ({legacy_out} and -o {out}): give one, as -o FILE")
     target = out or legacy_out
     if target is None:
         raise click.UsageError("no output file: give it as -o FILE (e.g. -o ratings.csv)")
-    n, dict_path, trials_path = export_csv(target)
+    n, dict_path, trials_path = export_csv(target, group)
     click.echo(
         f"wrote {n} rows to {target}, the data dictionary to {dict_path} and the trials to {trials_path}"
     )

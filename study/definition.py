@@ -1,102 +1,67 @@
-"""The study as data: the definition file (questions, scale, design, attention and sound checks, texts,
-timing) read and validated.
+"""The study as data: the definition file (protocol, conditions, groups, questions, scale, design, attention
+and sound checks, texts, timing) read and validated; its parts are study/definition_parts.py's.
 
 `load-stimuli` reads a definition (STUDY_DEFINITION, default study/definitions/paper.json) and stores it with
-the study in the database, so every server process runs the same definition as the data it collects. The
-completion and screened-out codes are not here: they are deployment configuration (study/outcomes.py).
+the study in the database, so every server process runs the same definition as the data it collects. Its
+structure is contracts/definition.schema.json's; the rules across fields are below. The completion and
+screened-out codes are not here: they are deployment configuration (study/outcomes.py).
 """
 
 from __future__ import annotations
 
 import json
-import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from study.design import DESIGNS, n_lists
+from contracts.validation import schema_problems
+from study import protocols as P
+from study.definition_parts import (
+    SCHEMA_VERSION,
+    AttentionCheck,
+    DefinitionError,
+    Group,
+    Question,
+    Scale,
+    SoundCheck,
+    Timing,
+    read_check,
+    read_groups,
+    upgrade_v2,
+)
+from study.design import DesignError, GroupDesign, group_design
+from study.payload import AnswerShape
 from study.texts import StudyTexts, TextsError, texts_from_dict
 
 DEFAULT_DEFINITION = Path(__file__).resolve().parent / "definitions" / "paper.json"
+SCHEMA_FILE = "definition.schema.json"
 SUPPORTED_LANGUAGES = ("ja", "en")
-# The rating scale: the one definition the answer validation, the database constraints and the export's data
-# dictionary read (a later schema version will let a definition choose its own scale)
-SCALE_MIN, SCALE_MAX = 1, 7
-SCALE_POINTS = SCALE_MAX - SCALE_MIN + 1
-SCHEMA_VERSION = 2
-CHECK_KINDS = ("page", "trial")
-SOUND_CHECK_DIGITS = (2, 6)  # the sound check's number has this many digits at least / at most
-_ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
-_CLIP_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,31}$")  # checks.schema.json's clip id
-
-
-class DefinitionError(ValueError):
-    """A study definition that cannot be run; the message names the file and the field."""
-
-
-@dataclass(frozen=True)
-class Question:
-    id: str
-    text: dict[str, str]  # language -> question text
-
-
-@dataclass(frozen=True)
-class AttentionCheck:
-    """An attention check after `after_n_trials` rating trials; `answer` is on the scale.
-
-    kind "page": an instructed-answer item on its own page (`text` per language). kind "trial": a trial page
-    whose audio is the spoken clip `clip` of the stimulus folder's checks.json asking for `answer` to every
-    question; passed when every one of its answers is within `tolerance` points of `answer`."""
-
-    id: str
-    after_n_trials: int
-    answer: int
-    kind: str = "page"
-    text: dict[str, str] = field(default_factory=dict)
-    clip: str | None = None
-    tolerance: int = 0
-
-    def passes(self, answers: list[int]) -> tuple[bool, int]:
-        """(passed, the largest distance of an answer from the expected one) for a trial check's answers."""
-        deviation = max(abs(a - self.answer) for a in answers)
-        return deviation <= self.tolerance, deviation
-
-
-@dataclass(frozen=True)
-class SoundCheck:
-    """A spoken number of `n_digits` digits drawn per participant; `max_attempts` wrong answers screen out."""
-
-    n_digits: int = 3
-    max_attempts: int = 3
-
-
-@dataclass(frozen=True)
-class Timing:
-    """What the welcome page announces: every clip's length plus this much per page and once per study."""
-
-    per_page_overhead_s: float = 60.0
-    fixed_overhead_s: float = 180.0
-
-    def minutes(self, total_audio_s: float, n_pages: int) -> int:
-        return max(
-            1, math.ceil((total_audio_s + n_pages * self.per_page_overhead_s + self.fixed_overhead_s) / 60)
-        )
+UPGRADED_VERSION = 2  # the paper's protocol before version 3: read, upgraded in memory (upgrade_v2)
+CHECK_KINDS = {P.SIDE_BY_SIDE: ("page", "trial"), P.SLIDERS: ("slot",), P.PAIRWISE: ("page",)}
+DESIGNS = {P.SIDE_BY_SIDE: ("A", "B", "C", "R"), P.SLIDERS: ("balanced",), P.PAIRWISE: ("balanced",)}
+# the parts, importable from here as before
+__all__ = [
+    "AttentionCheck", "DefinitionError", "Group", "Question", "Scale", "SoundCheck", "StudyDefinition",
+    "Timing", "definition_from_dict", "load_definition",
+]  # fmt: skip
 
 
 @dataclass(frozen=True)
 class StudyDefinition:
+    protocol: str
     title: dict[str, str]
     languages: tuple[str, ...]
     language: str  # "auto" (the browser's Accept-Language among `languages`) or one of `languages`
     default_language: str
-    conditions: tuple[str, ...]
-    n_trials: int
+    conditions: tuple[str, ...]  # every condition, in the analysis's order
+    n_trials: int  # rating pages per participant
     design: str
-    questions: tuple[Question, ...]
-    scale: dict[str, tuple[str, ...]]  # language -> SCALE_POINTS labels, the first = strongly disagree
+    groups: tuple[Group, ...]
+    scale: Scale
     buttons: dict[str, dict[str, str]]  # "play" / "submit" -> language -> label
     texts: StudyTexts
+    figure: str = P.DEFAULT_FIGURE
+    reference_conditions: tuple[str, ...] = ()
     attention_checks: tuple[AttentionCheck, ...] = ()
     max_failed_attention_checks: int = 0
     sound_check: SoundCheck = SoundCheck()
@@ -107,126 +72,92 @@ class StudyDefinition:
     source: str = field(default="<definition>", compare=False)
 
     def __post_init__(self) -> None:
-        src = self.source
-
-        def fail(field_name: str, message: str) -> None:
-            raise DefinitionError(f"{src}: {field_name}: {message}")
-
-        if not self.languages or any(lang not in SUPPORTED_LANGUAGES for lang in self.languages):
-            fail(
-                "languages",
-                f"must be a non-empty subset of {list(SUPPORTED_LANGUAGES)}, got {list(self.languages)}",
-            )
-        if self.language != "auto" and self.language not in self.languages:
-            fail("language", f"must be 'auto' or one of {list(self.languages)}, got {self.language!r}")
-        if self.default_language not in self.languages:
-            fail("default_language", f"must be one of {list(self.languages)}, got {self.default_language!r}")
-        if len(self.conditions) != 3 or len(set(self.conditions)) != 3:
-            fail(
-                "conditions",
-                f"must name 3 distinct conditions (one per position), got {list(self.conditions)}",
-            )
-        if self.design not in DESIGNS:
-            fail("design", f"must be one of {list(DESIGNS)}, got {self.design!r}")
-        if self.n_trials < 3 or self.n_trials % 3:
-            fail("n_trials", f"must be a positive multiple of 3 (balanced positions), got {self.n_trials}")
-        n_lists(self.design, self.n_trials)  # raises for a design that cannot balance this many trials
-        if not self.questions:
-            fail("questions", "at least one question is needed")
-        ids = [q.id for q in self.questions]
-        if len(set(ids)) != len(ids):
-            fail("questions", f"question ids must be unique, got {ids}")
-        for i, q in enumerate(self.questions):
-            if not _ID_RE.match(q.id):
-                fail(f"questions[{i}].id", f"must be a short identifier, got {q.id!r}")
-            self._check_languages(f"questions[{i}].text", q.text, fail)
-        self._check_languages("title", self.title, fail)
-        for lang in self.languages:
-            labels = self.scale.get(lang)
-            if labels is None or len(labels) != SCALE_POINTS or not all(labels):
-                n = None if labels is None else len(labels)
-                fail(f"scale.{lang}", f"must hold {SCALE_POINTS} non-empty labels, got {n}")
-        for name in ("play", "submit"):
-            if name not in self.buttons:
-                fail(f"buttons.{name}", "is missing")
-            self._check_languages(f"buttons.{name}", self.buttons[name], fail)
-        check_ids = [c.id for c in self.attention_checks]
-        if len(set(check_ids)) != len(check_ids):
-            fail("attention_checks", f"ids must be unique, got {check_ids}")
-        for i, c in enumerate(self.attention_checks):
-            self._check_attention_check(i, c, fail)
-        if not 0 <= self.max_failed_attention_checks:
-            fail(
-                "exclusion.max_failed_attention_checks",
-                f"must be >= 0, got {self.max_failed_attention_checks}",
-            )
-        if self.min_screen_width_px < 1 or self.min_screen_height_px < 1:
-            fail(
-                "min_screen",
-                f"must be positive, got {self.min_screen_width_px} x {self.min_screen_height_px}",
-            )
-        if not 1 <= self.reservation_minutes <= 24 * 60:
-            fail("reservation_minutes", f"must be in 1..1440, got {self.reservation_minutes}")
-        lo, hi = SOUND_CHECK_DIGITS
-        if not lo <= self.sound_check.n_digits <= hi:
-            fail("sound_check.n_digits", f"must be in {lo}..{hi}, got {self.sound_check.n_digits}")
-        if not 1 <= self.sound_check.max_attempts <= 10:
-            fail("sound_check.max_attempts", f"must be in 1..10, got {self.sound_check.max_attempts}")
-        if not 0 <= self.timing.per_page_overhead_s <= 600:
-            fail("timing.per_page_overhead_s", f"must be in 0..600, got {self.timing.per_page_overhead_s}")
-        if not 0 <= self.timing.fixed_overhead_s <= 3600:
-            fail("timing.fixed_overhead_s", f"must be in 0..3600, got {self.timing.fixed_overhead_s}")
-
-    def _check_attention_check(self, i: int, c: AttentionCheck, fail) -> None:
-        where = f"attention_checks[{i}]"
-        if not _ID_RE.match(c.id):
-            fail(f"{where}.id", f"must be a short identifier, got {c.id!r}")
-        if c.kind not in CHECK_KINDS:
-            fail(f"{where}.kind", f"must be one of {list(CHECK_KINDS)}, got {c.kind!r}")
-        if not 1 <= c.after_n_trials <= self.n_trials:
-            fail(f"{where}.after_n_trials", f"must be in 1..{self.n_trials}, got {c.after_n_trials}")
-        if not self.scale_min <= c.answer <= self.scale_max:
-            fail(f"{where}.answer", f"must be in {self.scale_min}..{self.scale_max}, got {c.answer}")
-        if c.kind == "page":
-            self._check_languages(f"{where}.text", c.text, fail)
-            if c.clip is not None:
-                fail(f"{where}.clip", "only an in-trial check (kind 'trial') plays a clip")
-        else:
-            if not c.clip or not _CLIP_RE.match(c.clip):
-                fail(f"{where}.clip", f"must name a clip of checks.json (e.g. 'answer-2'), got {c.clip!r}")
-            span = self.scale_max - self.scale_min
-            if not 0 <= c.tolerance < span:
-                fail(f"{where}.tolerance", f"must be in 0..{span - 1} points, got {c.tolerance}")
-
-    def _check_languages(self, field_name: str, texts: dict[str, str], fail) -> None:
-        missing = [lang for lang in self.languages if not texts.get(lang)]
-        if missing:
-            fail(field_name, f"has no text for language(s) {missing}")
+        problems = _rules(self)
+        if problems:
+            raise DefinitionError("\n".join(f"{self.source}: {p}" for p in problems))
 
     @property
-    def scale_min(self) -> int:
-        return SCALE_MIN
-
-    @property
-    def scale_max(self) -> int:
-        return SCALE_MAX
+    def questions(self) -> tuple[Question, ...]:
+        return tuple(q for g in self.groups for q in g.questions)
 
     @property
     def question_ids(self) -> tuple[str, ...]:
         return tuple(q.id for q in self.questions)
 
     @property
+    def scale_min(self) -> int:
+        return self.scale.min
+
+    @property
+    def scale_max(self) -> int:
+        return self.scale.max
+
+    @property
+    def positions(self) -> tuple[str, ...]:
+        """The positions of a side-by-side or pairwise page (slider pages have slots of their own size)."""
+        if self.protocol == P.SIDE_BY_SIDE:
+            return P.side_by_side_positions(len(self.conditions))
+        if self.protocol == P.PAIRWISE:
+            return P.PAIRWISE_POSITIONS
+        return P.slots(max(g.page_size for g in self.groups) + bool(self.slot_checks))
+
+    def design_of(self, group: Group) -> GroupDesign:
+        """The counterbalancing of one group (study/design.py): side-by-side arranges all its conditions,
+        sliders deal `per_page` of the rotated ones, pairwise ordered pairs."""
+        n_items = len(group.conditions) if self.protocol != P.SLIDERS else len(group.rotated)
+        return group_design(self.protocol, self.design, n_items, group.per_page, self.n_trials)
+
+    def answer_shape(self, group: Group, positions: tuple[str, ...]) -> AnswerShape:
+        """What a page of `group` with these positions (or slots) must be answered with."""
+        return AnswerShape(
+            protocol=self.protocol,
+            positions=positions,
+            question_ids=tuple(q.id for q in group.questions),
+            scale_min=self.scale.min,
+            scale_max=self.scale.max,
+            forced_choice=self.scale.forced_choice,
+        )
+
+    def group_lists(self) -> list[tuple[Group, int, int]]:
+        """(group, its first list id, its number of lists): the lists of all groups are numbered in turn."""
+        out, first = [], 0
+        for g in self.groups:
+            n = self.design_of(g).n_lists
+            out.append((g, first, n))
+            first += n
+        return out
+
+    @property
     def n_lists(self) -> int:
-        return n_lists(self.design, self.n_trials)
+        return sum(n for _, _, n in self.group_lists())
+
+    def list_group(self, list_id: int) -> tuple[Group, int]:
+        """The group of a global list id and the list's index within the group."""
+        for g, first, n in self.group_lists():
+            if first <= list_id < first + n:
+                return g, list_id - first
+        raise DesignError(f"list {list_id} is not one of the study's {self.n_lists} lists")
+
+    def group(self, group_id: str) -> Group:
+        return next(g for g in self.groups if g.id == group_id)
+
+    def group_of_question(self, question_id: str) -> Group:
+        return next(g for g in self.groups if question_id in {q.id for q in g.questions})
 
     def checks_after(self, n_trials_done: int) -> tuple[AttentionCheck, ...]:
-        """The checks due once `n_trials_done` rating trials are answered, in the definition's order."""
-        return tuple(c for c in self.attention_checks if c.after_n_trials == n_trials_done)
+        """The page and trial checks due once `n_trials_done` rating pages are answered, in order."""
+        return tuple(
+            c for c in self.attention_checks if c.kind != "slot" and c.after_n_trials == n_trials_done
+        )
 
     @property
     def trial_checks(self) -> tuple[AttentionCheck, ...]:
         """The in-trial checks in the definition's order: the k-th is trial page n_trials + k."""
         return tuple(c for c in self.attention_checks if c.kind == "trial")
+
+    @property
+    def slot_checks(self) -> tuple[AttentionCheck, ...]:
+        return tuple(c for c in self.attention_checks if c.kind == "slot")
 
     def check(self, check_id: str) -> AttentionCheck | None:
         return next((c for c in self.attention_checks if c.id == check_id), None)
@@ -237,181 +168,246 @@ class StudyDefinition:
 
     @property
     def n_pages(self) -> int:
-        """Trial pages a participant sees: the rating trials and the in-trial checks."""
+        """Trial pages a participant sees: the rating pages and the in-trial checks."""
         return self.n_trials + len(self.trial_checks)
 
 
-def _get(data: dict[str, Any], key: str, kind: type | tuple[type, ...], src: str, where: str = "") -> Any:
-    name = f"{where}{key}"
-    if key not in data:
-        raise DefinitionError(f"{src}: {name}: is missing")
-    value = data[key]
-    if not isinstance(value, kind) or (isinstance(value, bool) and kind in (int, float, (int, float))):
-        raise DefinitionError(
-            f"{src}: {name}: expected {_kind_name(kind)}, got {type(value).__name__} {value!r}"
+# ---------------------------------------------------------------- the rules across fields
+
+
+def _missing_languages(definition: StudyDefinition, texts: dict[str, str]) -> list[str]:
+    return [lang for lang in definition.languages if not texts.get(lang)]
+
+
+def _rules(d: StudyDefinition) -> list[str]:
+    problems: list[str] = []
+    langs = list(d.languages)
+    if not d.languages or any(lang not in SUPPORTED_LANGUAGES for lang in d.languages):
+        problems.append(f"languages: must be a non-empty subset of {list(SUPPORTED_LANGUAGES)}, got {langs}")
+    if d.language != "auto" and d.language not in d.languages:
+        problems.append(f"language: must be 'auto' or one of {langs}, got {d.language!r}")
+    if d.default_language not in d.languages:
+        problems.append(f"default_language: must be one of {langs}, got {d.default_language!r}")
+    for name, texts in (("title", d.title), *((f"buttons.{k}", v) for k, v in d.buttons.items())):
+        if _missing_languages(d, texts):
+            problems.append(f"{name}: has no text for language(s) {_missing_languages(d, texts)}")
+    unknown_refs = [c for c in d.reference_conditions if c not in d.conditions]
+    if unknown_refs:
+        problems.append(
+            f"reference_conditions: {unknown_refs} are not among the conditions {list(d.conditions)}"
         )
-    return value
-
-
-def _kind_name(kind: type | tuple[type, ...]) -> str:
-    if isinstance(kind, tuple):
-        return " or ".join(k.__name__ for k in kind)
-    return kind.__name__
-
-
-def _texts(value: Any, src: str, name: str) -> dict[str, str]:
-    if not isinstance(value, dict) or not all(isinstance(v, str) for v in value.values()):
-        raise DefinitionError(f"{src}: {name}: expected an object of language -> text, got {value!r}")
-    return dict(value)
-
-
-def definition_from_dict(data: dict[str, Any], *, source: str = "<definition>") -> StudyDefinition:
-    """Build and validate a definition from its JSON object; errors name `source` and the field."""
-    src = source
-    if not isinstance(data, dict):
-        raise DefinitionError(f"{src}: the definition must be a JSON object")
-    version = _get(data, "schema_version", int, src)
-    if version != SCHEMA_VERSION:
-        hint = (
-            " (version 1 kept the completion code in the definition: remove `completion`, set the codes in "
-            "STUDY_COMPLETION_CODE / STUDY_SCREENED_OUT_CODE, docs/study.md)"
-            if version == 1
-            else ""
+    if d.design not in DESIGNS[d.protocol]:
+        problems.append(
+            f"design: the {d.protocol} protocol has design(s) {list(DESIGNS[d.protocol])}, got {d.design!r}"
         )
-        raise DefinitionError(
-            f"{src}: schema_version: this app reads version {SCHEMA_VERSION}, got {version}{hint}"
-        )
+    problems += _group_rules(d)
+    problems += _scale_rules(d)
+    problems += _check_rules(d)
+    if problems:
+        return problems
+    try:
+        for g in d.groups:
+            d.design_of(g)  # builds (once, cached) and counts the group's lists
+    except DesignError as exc:
+        problems.append(f"design: {exc}")
+    return problems
+
+
+def _repeated(rule: str, values: list, *, got: str = "got") -> list[str]:
+    """[the problem] when `values` hold a value twice, else []."""
+    return [f"{rule}, {got} {values}"] if len(set(values)) != len(values) else []
+
+
+def _group_rules(d: StudyDefinition) -> list[str]:
+    problems = _repeated("questions: question ids must be unique", [q.id for q in d.questions])
+    for gi, g in enumerate(d.groups):
+        where = "" if d.protocol == P.SIDE_BY_SIDE else f"groups[{gi}]."
+        for qi, q in enumerate(g.questions):
+            if _missing_languages(d, q.text):
+                problems.append(
+                    f"{where}questions[{qi}].text: has no text for language(s) "
+                    f"{_missing_languages(d, q.text)}"
+                )
+        unknown = [c for c in g.conditions if c not in d.conditions]
+        if unknown:
+            problems.append(
+                f"{where}conditions: {unknown} are not among the study's conditions {list(d.conditions)}"
+            )
+        stray = [c for c in g.every_page if c not in g.conditions]
+        if stray:
+            problems.append(
+                f"{where}every_page: {stray} are not among the group's conditions {list(g.conditions)}"
+            )
+        if d.protocol == P.SLIDERS:
+            if len(g.questions) != 1:
+                problems.append(f"{where}questions: a slider page asks one question, got {len(g.questions)}")
+            if not 1 <= g.per_page <= len(g.rotated):
+                problems.append(
+                    f"{where}per_page: must be in 1..{len(g.rotated)} (the conditions not on every page), "
+                    f"got {g.per_page}"
+                )
+            elif not 2 <= g.page_size <= P.MAX_SLIDER_CONDITIONS:
+                problems.append(
+                    f"{where}per_page: a page shows every_page + per_page = {g.page_size} conditions, "
+                    f"must be 2..{P.MAX_SLIDER_CONDITIONS}"
+                )
+    if d.protocol == P.SIDE_BY_SIDE:
+        k = len(d.conditions)
+        if k not in P.SIDE_BY_SIDE_POSITIONS:
+            problems.append(f"conditions: a side-by-side page shows 2-4 figures, got {k} conditions")
+        elif d.n_trials % k:
+            problems.append(
+                f"n_trials: must be a positive multiple of {k} (each condition equally often at each of "
+                f"the {k} positions), got {d.n_trials}"
+            )
+        elif d.design in ("A", "B", "C") and k != 3:
+            problems.append(f"design: {d.design} arranges 3 conditions; with {k} use design R")
+    else:
+        used = {c for g in d.groups for c in g.conditions}
+        unused = [c for c in d.conditions if c not in used]
+        if unused:
+            problems.append(f"conditions: {unused} are in no group")
+        problems += _repeated("groups: ids must be unique", [g.id for g in d.groups])
+    return problems
+
+
+def _scale_rules(d: StudyDefinition) -> list[str]:
+    s = d.scale
+    problems = []
+    if d.protocol == P.SIDE_BY_SIDE:
+        n_points = s.max - s.min + 1
+        if s.forced_choice:
+            problems.append("scale.forced_choice: only a pairwise scale can be a forced choice")
+        if not P.MIN_POINTS <= n_points <= P.MAX_POINTS:
+            problems.append(
+                f"scale: {s.min}..{s.max} has {n_points} points, must be {P.MIN_POINTS}..{P.MAX_POINTS}"
+            )
+        n_labels = n_points
+    elif d.protocol == P.SLIDERS:
+        if (s.min, s.max) != (P.SLIDER_MIN, P.SLIDER_MAX) or s.forced_choice:
+            problems.append(f"scale: a slider runs {P.SLIDER_MIN}..{P.SLIDER_MAX}, got {s.min}..{s.max}")
+        n_labels = len(P.SLIDER_BANDS)
+    else:
+        expected = (-1, 1) if s.forced_choice else (-2, 2)
+        if (s.min, s.max) != expected:
+            kind = "a forced choice" if s.forced_choice else "a 5-level preference"
+            problems.append(f"scale: {kind} runs {expected[0]}..{expected[1]}, got {s.min}..{s.max}")
+        n_labels = 2 if s.forced_choice else 5
+    for lang in d.languages:
+        labels = s.labels.get(lang)
+        if labels is None or len(labels) != n_labels:
+            n = None if labels is None else len(labels)
+            problems.append(f"scale.labels.{lang}: must hold {n_labels} non-empty labels, got {n}")
+    return problems
+
+
+def _check_rules(d: StudyDefinition) -> list[str]:
+    problems = _repeated("attention_checks: ids must be unique", [c.id for c in d.attention_checks])
+    span = d.scale.max - d.scale.min
+    pages = [c.on_page for c in d.slot_checks]
+    problems += _repeated("attention_checks: one check slot per page", pages, got="got on_page")
+    for i, c in enumerate(d.attention_checks):
+        where = f"attention_checks[{i}]"
+        if c.kind not in CHECK_KINDS[d.protocol]:
+            problems.append(
+                f"{where}.kind: the {d.protocol} protocol has check kinds "
+                f"{list(CHECK_KINDS[d.protocol])}, got {c.kind!r}"
+            )
+            continue
+        if c.kind == "slot":
+            if not 1 <= c.on_page <= d.n_trials:
+                problems.append(f"{where}.on_page: must be in 1..{d.n_trials}, got {c.on_page}")
+        elif not 1 <= c.after_n_trials <= d.n_trials:
+            problems.append(f"{where}.after_n_trials: must be in 1..{d.n_trials}, got {c.after_n_trials}")
+        if not d.scale.allows(c.answer):
+            problems.append(f"{where}.answer: must be in {d.scale.min}..{d.scale.max}, got {c.answer}")
+        if c.kind == "page" and _missing_languages(d, c.text):
+            problems.append(f"{where}.text: has no text for language(s) {_missing_languages(d, c.text)}")
+        if c.kind != "page" and not 0 <= c.tolerance < span:
+            problems.append(f"{where}.tolerance: must be in 0..{span - 1} points, got {c.tolerance}")
+    return problems
+
+
+# ---------------------------------------------------------------- reading a file
+
+
+def _version_problems(data: dict[str, Any], src: str) -> list[str]:
+    version = data.get("schema_version")
     if "completion" in data:
-        raise DefinitionError(
+        return [
             f"{src}: completion: the completion and screened-out codes come from the deployment "
             "(STUDY_COMPLETION_CODE, STUDY_COMPLETION_URL, STUDY_SCREENED_OUT_CODE, STUDY_SCREENED_OUT_URL), "
             "never from the definition, which is in the repository"
-        )
-    known = {
-        "schema_version", "title", "languages", "language", "default_language", "conditions", "n_trials",
-        "design", "questions", "scale", "buttons", "attention_checks", "exclusion", "min_screen",
-        "reservation_minutes", "sound_check", "timing", "texts",
-    }  # fmt: skip
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise DefinitionError(f"{src}: unknown field(s) {unknown}")
-    questions = []
-    for i, q in enumerate(_get(data, "questions", list, src)):
-        if not isinstance(q, dict):
-            raise DefinitionError(f"{src}: questions[{i}]: expected an object, got {q!r}")
-        where = f"questions[{i}]."
-        questions.append(
-            Question(
-                id=_get(q, "id", str, src, where),
-                text=_texts(_get(q, "text", dict, src, where), src, where + "text"),
-            )
-        )
-    checks = [_attention_check(i, c, src) for i, c in enumerate(_list(data, "attention_checks", src))]
-    scale_raw = _get(data, "scale", dict, src)
-    scale = {}
-    for lang, labels in scale_raw.items():
-        if not isinstance(labels, list) or not all(isinstance(x, str) for x in labels):
-            raise DefinitionError(
-                f"{src}: scale.{lang}: expected a list of {SCALE_POINTS} labels, got {labels!r}"
-            )
-        scale[lang] = tuple(labels)
-    buttons_raw = _get(data, "buttons", dict, src)
-    buttons = {k: _texts(v, src, f"buttons.{k}") for k, v in buttons_raw.items()}
-    exclusion = data.get("exclusion", {})
-    unknown_exclusion = sorted(set(exclusion) - {"max_failed_attention_checks"})
-    if unknown_exclusion:
-        raise DefinitionError(f"{src}: exclusion: unknown rule(s) {unknown_exclusion}")
-    screen = data.get("min_screen", {})
-    languages = tuple(_get(data, "languages", list, src))
+        ]
+    if version in (SCHEMA_VERSION, UPGRADED_VERSION) and not isinstance(version, bool):
+        return []
+    hint = (
+        " (version 1 kept the completion code in the definition: remove `completion`, set the codes in "
+        "STUDY_COMPLETION_CODE / STUDY_SCREENED_OUT_CODE, docs/study.md)"
+        if version == 1
+        else ""
+    )
+    return [
+        f"{src}: schema_version: this app reads versions {UPGRADED_VERSION} and {SCHEMA_VERSION}, "
+        f"got {version!r}{hint}"
+    ]
+
+
+def definition_from_dict(data: Any, *, source: str = "<definition>") -> StudyDefinition:
+    """Build and validate a definition from its JSON object; errors name `source` and the field (every
+    structural problem at once, then the rules across fields)."""
+    src = source
+    if not isinstance(data, dict):
+        raise DefinitionError(f"{src}: the definition must be a JSON object")
+    problems = _version_problems(data, src)
+    if problems:
+        raise DefinitionError("\n".join(problems))
+    if data["schema_version"] == UPGRADED_VERSION:
+        data = upgrade_v2(data)
+    problems = schema_problems(data, SCHEMA_FILE, source=src)
+    if problems:
+        raise DefinitionError("\n".join(problems))
+    languages = tuple(data["languages"])
     try:
         texts = texts_from_dict(data.get("texts"), languages, source=src)
     except TextsError as exc:
         raise DefinitionError(str(exc)) from None
+    groups = read_groups(data, src)
+    scale = data["scale"]
+    labels = {lang: tuple(v) for lang, v in scale["labels"].items()}
+    default_max = {P.SIDE_BY_SIDE: scale.get("min", 1) + len(next(iter(labels.values()), ())) - 1,
+                   P.SLIDERS: P.SLIDER_MAX, P.PAIRWISE: 1 if scale.get("forced_choice") else 2}  # fmt: skip
+    default_min = {P.SIDE_BY_SIDE: 1, P.SLIDERS: P.SLIDER_MIN, P.PAIRWISE: default_max[P.PAIRWISE] * -1}
+    protocol = data["protocol"]
+    exclusion, screen = data.get("exclusion", {}), data.get("min_screen", {})
     return StudyDefinition(
-        title=_texts(_get(data, "title", dict, src), src, "title"),
+        protocol=protocol,
+        figure=data.get("figure", P.DEFAULT_FIGURE),
+        title=dict(data["title"]),
         languages=languages,
-        language=_get(data, "language", str, src),
-        default_language=_get(data, "default_language", str, src),
-        conditions=tuple(_get(data, "conditions", list, src)),
-        n_trials=_get(data, "n_trials", int, src),
-        design=_get(data, "design", str, src),
-        questions=tuple(questions),
-        scale=scale,
-        buttons=buttons,
+        language=data["language"],
+        default_language=data["default_language"],
+        conditions=tuple(data["conditions"]),
+        reference_conditions=tuple(data.get("reference_conditions", ())),
+        n_trials=data["n_trials"],
+        design=data.get("design", DESIGNS[protocol][-1]),
+        groups=groups,
+        scale=Scale(
+            min=scale.get("min", default_min[protocol]),
+            max=scale.get("max", default_max[protocol]),
+            labels=labels,
+            forced_choice=scale.get("forced_choice", False),
+        ),
+        buttons={k: dict(v) for k, v in data["buttons"].items()},
         texts=texts,
-        attention_checks=tuple(checks),
-        sound_check=_sound_check(data, src),
-        timing=_timing(data, src),
-        max_failed_attention_checks=_get(exclusion, "max_failed_attention_checks", int, src, "exclusion.")
-        if "max_failed_attention_checks" in exclusion
-        else 0,
-        min_screen_width_px=_get(screen, "width_px", int, src, "min_screen.")
-        if "width_px" in screen
-        else 1024,
-        min_screen_height_px=_get(screen, "height_px", int, src, "min_screen.")
-        if "height_px" in screen
-        else 600,
-        reservation_minutes=float(_get(data, "reservation_minutes", (int, float), src))
-        if "reservation_minutes" in data
-        else 60.0,
+        attention_checks=tuple(read_check(c) for c in data.get("attention_checks", ())),
+        max_failed_attention_checks=exclusion.get("max_failed_attention_checks", 0),
+        sound_check=SoundCheck(**data.get("sound_check", {})),
+        timing=Timing(**{k: float(v) for k, v in data.get("timing", {}).items()}),
+        min_screen_width_px=screen.get("width_px", 1024),
+        min_screen_height_px=screen.get("height_px", 600),
+        reservation_minutes=float(data.get("reservation_minutes", 60.0)),
         source=src,
-    )
-
-
-def _list(data: dict[str, Any], key: str, src: str) -> list:
-    return _get(data, key, list, src) if key in data else []
-
-
-def _optional(data: dict[str, Any], key: str, kind, default, src: str, where: str):
-    return _get(data, key, kind, src, where) if key in data else default
-
-
-def _attention_check(i: int, c: Any, src: str) -> AttentionCheck:
-    where = f"attention_checks[{i}]."
-    if not isinstance(c, dict):
-        raise DefinitionError(f"{src}: attention_checks[{i}]: expected an object, got {c!r}")
-    kind = _optional(c, "kind", str, "page", src, where)
-    allowed = {"id", "kind", "after_n_trials", "answer"} | (
-        {"text"} if kind == "page" else {"clip", "tolerance"}
-    )
-    unknown = sorted(set(c) - allowed)
-    if unknown:
-        raise DefinitionError(f"{src}: attention_checks[{i}]: unknown field(s) {unknown} for kind {kind!r}")
-    return AttentionCheck(
-        id=_get(c, "id", str, src, where),
-        kind=kind,
-        after_n_trials=_get(c, "after_n_trials", int, src, where),
-        answer=_get(c, "answer", int, src, where),
-        text=_texts(_get(c, "text", dict, src, where), src, where + "text") if kind == "page" else {},
-        clip=_get(c, "clip", str, src, where) if kind == "trial" else None,
-        tolerance=_optional(c, "tolerance", int, 0, src, where),
-    )
-
-
-def _sound_check(data: dict[str, Any], src: str) -> SoundCheck:
-    raw = _optional(data, "sound_check", dict, {}, src, "")
-    unknown = sorted(set(raw) - {"n_digits", "max_attempts"})
-    if unknown:
-        raise DefinitionError(f"{src}: sound_check: unknown field(s) {unknown}")
-    return SoundCheck(
-        n_digits=_optional(raw, "n_digits", int, SoundCheck.n_digits, src, "sound_check."),
-        max_attempts=_optional(raw, "max_attempts", int, SoundCheck.max_attempts, src, "sound_check."),
-    )
-
-
-def _timing(data: dict[str, Any], src: str) -> Timing:
-    raw = _optional(data, "timing", dict, {}, src, "")
-    unknown = sorted(set(raw) - {"per_page_overhead_s", "fixed_overhead_s"})
-    if unknown:
-        raise DefinitionError(f"{src}: timing: unknown field(s) {unknown}")
-    number = (int, float)
-    return Timing(
-        per_page_overhead_s=float(
-            _optional(raw, "per_page_overhead_s", number, Timing.per_page_overhead_s, src, "timing.")
-        ),
-        fixed_overhead_s=float(
-            _optional(raw, "fixed_overhead_s", number, Timing.fixed_overhead_s, src, "timing.")
-        ),
     )
 
 

@@ -23,11 +23,13 @@ HTTP_KEYS = {
 
 
 class ParticipantError(ValueError):
-    """A request the participant routes refuse; `status` is the HTTP code and `key` the translated message."""
+    """A request the participant routes refuse; `status` is the HTTP code and `key` the translated message.
+    `fields` go into a JSON reply beside `code` for the page to act on (e.g. `listen_first`'s `slot`)."""
 
-    def __init__(self, status: int, key: str, detail: str = "") -> None:
+    def __init__(self, status: int, key: str, detail: str = "", fields: dict[str, str] | None = None) -> None:
         super().__init__(detail or key)
         self.status, self.key, self.detail = status, key, detail
+        self.fields = dict(fields or {})
 
 
 def _wants_json() -> bool:
@@ -39,11 +41,17 @@ def _wants_json() -> bool:
     )
 
 
-def _respond(status: int, key: str, detail: str = "", headers: dict[str, str] | None = None):
+def _respond(
+    status: int,
+    key: str,
+    detail: str = "",
+    headers: dict[str, str] | None = None,
+    fields: dict[str, str] | None = None,
+):
     message = t(key)
     if _wants_json():
         # `code` is the message's key (e.g. "listen_first", "answer_changed"), for a page that reacts to it
-        body = {"error": message, "code": key}
+        body = {**(fields or {}), "error": message, "code": key}
         if detail:
             body["detail"] = detail
         return jsonify(body), status, headers or {}
@@ -60,7 +68,7 @@ def _rollback() -> None:
 def register_error_handlers(app: Flask) -> None:
     @app.errorhandler(ParticipantError)
     def participant_error(exc: ParticipantError):
-        return _respond(exc.status, exc.key, exc.detail)
+        return _respond(exc.status, exc.key, exc.detail, fields=exc.fields)
 
     @app.errorhandler(CSRFError)
     def csrf_error(exc: CSRFError):

@@ -1,7 +1,7 @@
 """A participation's steps, from the database alone (no request needed): the next unanswered step, expiry,
-the sound check, saving a trial's answers (after the server saw it played to the end) and an attention
-check's, completion, exclusion and screening out (docs/study.md). The participant routes
-(study/participant.py) call these inside their transaction.
+the sound check, saving a page's answers (after the server saw it, or each of its slots, played to the end),
+a slider's draft value, an attention check's answer, completion, exclusion and screening out
+(docs/study.md). The participant routes (study/participant.py) call these inside their transaction.
 
 Every step answers a repeat of the same submission as it answered the first (a page whose response was lost
 retries it), and refuses a different second answer with ParticipantError "answer_changed", whose message tells
@@ -14,16 +14,17 @@ import unicodedata
 from dataclasses import dataclass
 from datetime import datetime
 
-from sqlalchemy import func, select
+from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from study.active import ActiveStudy
 from study.checks import draw_number
 from study.definition import AttentionCheck, StudyDefinition
-from study.design import POSITIONS
 from study.errors import ParticipantError
-from study.listening import require_listened
-from study.models import AttentionResponse, Participant, Rating, Trial, as_utc
+from study.listening import require_listened, require_played
+from study.models import AttentionResponse, Participant, Rating, SliderValue, Trial, TrialSlot, as_utc
+from study.payload import AnswerShape, validate_answers, validate_slider_value
+from study.protocols import SLIDERS
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,9 @@ def next_step(session: Session, participant: Participant, definition: StudyDefin
             select(AttentionResponse.check_id).where(AttentionResponse.participant_pk == participant.id)
         )
     )
-    for check in sorted(definition.attention_checks, key=lambda c: c.after_n_trials):
+    # a check slot is part of its rating page, not a step of its own
+    steps = [c for c in definition.attention_checks if c.kind != "slot"]
+    for check in sorted(steps, key=lambda c: c.after_n_trials):
         if check.after_n_trials <= n_done and check.id not in answered:
             if check.kind == "trial":
                 return Step("trial", trial_index=definition.trial_check_index(check.id), check_id=check.id)
@@ -167,20 +170,75 @@ def screen_out(participant: Participant, reason: str, now: datetime) -> None:
 # ---------------------------------------------------------------- trials and attention checks
 
 
-def _stored_answers(session: Session, trial: Trial) -> dict[str, dict[str, int]]:
+def _stored_answers(session: Session, trial: Trial, shape: AnswerShape) -> dict[str, dict[str, int]]:
+    """A saved page's answers as the page sent them: its ratings and a check slot's value (on the slider
+    page's one question)."""
     stored: dict[str, dict[str, int]] = {}
     for r in session.scalars(select(Rating).where(Rating.trial_pk == trial.id)):
         stored.setdefault(r.position, {})[r.question] = r.rating
+    checked = session.scalars(
+        select(AttentionResponse).where(
+            AttentionResponse.trial_pk == trial.id, AttentionResponse.position.is_not(None)
+        )
+    )
+    for response in checked:
+        stored.setdefault(response.position, {})[shape.question_ids[0]] = response.answer
     return stored
 
 
+def slot_duration_s(study: ActiveStudy, slot: TrialSlot, language: str, *, audio: bool) -> float:
+    """What a slider slot plays: a check's spoken clip, a video (its own sound), the motion with the
+    segment's speech (`audio`) or the motion silently on its own clock."""
+    if slot.check_id is not None:
+        return study.checks.clip(study.definition.check(slot.check_id).clip, language).duration_s
+    if audio and slot.stimulus.kind == "motion":
+        return slot.trial.utterance.duration_s
+    return slot.stimulus.duration_s
+
+
+def page_durations(study: ActiveStudy, trial: Trial, language: str, group_id: str) -> dict[str | None, float]:
+    """The length of each playback a page needs before its answers: one for a side-by-side or pairwise page
+    (its utterance's audio, or an in-trial check's instruction in the participant's language), keyed None;
+    one per slot of a slider page."""
+    definition = study.definition
+    if definition.protocol == SLIDERS:
+        audio = definition.group(group_id).audio
+        return {s.position: slot_duration_s(study, s, language, audio=audio) for s in trial.slots}
+    return {None: trial_duration_s(study, trial, language)}
+
+
 def trial_duration_s(study: ActiveStudy, trial: Trial, language: str) -> float:
-    """The length of the clip a trial page plays: its utterance's audio, or an in-trial check's instruction
-    in the participant's language."""
+    """The length of the one clip a side-by-side or pairwise page plays (a slider page has one per slot:
+    page_durations)."""
     if trial.check_id is None:
         return trial.utterance.duration_s
-    check = study.definition.check(trial.check_id)
-    return study.checks.clip(check.clip, language).duration_s
+    return study.checks.clip(study.definition.check(trial.check_id).clip, language).duration_s
+
+
+def page_shape(definition: StudyDefinition, participant: Participant, trial: Trial) -> AnswerShape:
+    """What this page's answers must be (its positions or slots, its group's questions, the scale)."""
+    positions = tuple(s.position for s in trial.slots)
+    return definition.answer_shape(definition.group(participant.group_id), positions)
+
+
+def _current_trial(
+    session: Session, participant: Participant, definition: StudyDefinition, trial_index: int
+) -> Trial:
+    """The page `trial_index`, which must exist (404) and be the participant's next step (409)."""
+    trial = load_trial(session, participant, trial_index)
+    if trial is None:
+        last = definition.n_pages - 1
+        raise ParticipantError(404, "not_found", f"trial {trial_index} does not exist (0..{last})")
+    return trial
+
+
+def _require_next(
+    session: Session, participant: Participant, definition: StudyDefinition, index: int
+) -> None:
+    step = next_step(session, participant, definition)
+    if step.kind != "trial" or step.trial_index != index:
+        expected = step.trial_index if step.kind == "trial" else step.kind
+        raise ParticipantError(409, "out_of_order", f"trial {index} is not the next step ({expected})")
 
 
 def save_trial(
@@ -188,32 +246,46 @@ def save_trial(
     participant: Participant,
     study: ActiveStudy,
     trial_index: int,
-    answers: dict[str, dict[str, int]],
-    response_time_ms: int,
+    body: object,
     now: datetime,
 ) -> tuple[str, Step]:
-    """Store a trial page's answers; returns ("saved" or "already_saved", the next step). An identical
-    resubmission changes nothing; different answers to a saved page are refused ("answer_changed"), and so
-    is a page that is not the next one, or one the server has not seen played to the end."""
+    """Check a page's answers against the page (study/payload.py) and store them; returns ("saved" or
+    "already_saved", the next step). An identical resubmission changes nothing; different answers to a saved
+    page are refused ("answer_changed"), and so is a page that is not the next one, or one the server has not
+    seen played to the end (every slot of a slider page). A slider page's check slot is scored and stored
+    apart (attention_responses), its other values become ratings; its drafts are dropped."""
     definition = study.definition
-    trial = load_trial(session, participant, trial_index)
-    if trial is None:
-        last = definition.n_pages - 1
-        raise ParticipantError(404, "not_found", f"trial {trial_index} does not exist (0..{last})")
+    trial = _current_trial(session, participant, definition, trial_index)
+    shape = page_shape(definition, participant, trial)
+    answers, response_time_ms = validate_answers(body, shape)
     if trial.submitted_at is not None:
-        if _stored_answers(session, trial) != answers:
+        if _stored_answers(session, trial, shape) != answers:
             raise _changed(f"trial {trial_index}")
         return "already_saved", next_step(session, participant, definition)
-    step = next_step(session, participant, definition)
-    if step.kind != "trial" or step.trial_index != trial_index:
-        expected = step.trial_index if step.kind == "trial" else step.kind
-        raise ParticipantError(409, "out_of_order", f"trial {trial_index} is not the next step ({expected})")
-    require_listened(
-        session, trial, trial_duration_s(study, trial, participant.language), response_time_ms, now
-    )
-    for position in POSITIONS:
-        for q in definition.question_ids:
-            session.add(Rating(trial_pk=trial.id, position=position, question=q, rating=answers[position][q]))
+    _require_next(session, participant, definition, trial_index)
+    durations = page_durations(study, trial, participant.language, participant.group_id)
+    require_listened(session, trial, durations, response_time_ms, now)
+    check_slots = {s.position: s.check_id for s in trial.slots if s.check_id is not None}
+    scale = {"scale_min": shape.scale_min, "scale_max": shape.scale_max}
+    for position, group in answers.items():
+        for q, value in group.items():
+            if position in check_slots:
+                check = definition.check(check_slots[position])
+                passed, deviation = check.passes([value])
+                _score(session, participant, definition, check, passed, now, trial_pk=trial.id,
+                       position=position, answer=value, max_deviation=deviation)  # fmt: skip
+                continue
+            session.add(
+                Rating(
+                    trial_pk=trial.id,
+                    position=position,
+                    question=q,
+                    rating=value,
+                    forced_choice=shape.forced_choice,
+                    **scale,
+                )  # fmt: skip
+            )
+    session.execute(delete(SliderValue).where(SliderValue.trial_pk == trial.id))
     trial.submitted_at = now
     trial.response_time_ms = response_time_ms
     if trial.check_id is not None:
@@ -226,6 +298,53 @@ def save_trial(
     return "saved", complete_if_done(session, participant, definition, now)
 
 
+def save_slider_value(
+    session: Session,
+    participant: Participant,
+    study: ActiveStudy,
+    trial_index: int,
+    body: object,
+    now: datetime,
+) -> str:
+    """Keep one slider's value of the current slider page (a draft until the page is submitted), once the
+    server saw that slot played to the end; returns "stored", or "already_saved" for the value a submitted
+    page holds (another one: "answer_changed")."""
+    definition = study.definition
+    trial = _current_trial(session, participant, definition, trial_index)
+    shape = page_shape(definition, participant, trial)
+    if definition.protocol != SLIDERS:
+        raise ParticipantError(404, "not_found", f"trial {trial_index} is not a slider page")
+    slot, value = validate_slider_value(body, shape)
+    if trial.submitted_at is not None:
+        (question,) = shape.question_ids
+        if _stored_answers(session, trial, shape).get(slot, {}).get(question) != value:
+            raise _changed(f"trial {trial_index}, {slot}")
+        return "already_saved"
+    _require_next(session, participant, definition, trial_index)
+    slot_row = next(s for s in trial.slots if s.position == slot)
+    audio = definition.group(participant.group_id).audio
+    require_played(session, trial, slot_duration_s(study, slot_row, participant.language, audio=audio), slot)
+    draft = session.scalars(
+        select(SliderValue).where(SliderValue.trial_pk == trial.id, SliderValue.position == slot)
+    ).one_or_none()
+    if draft is None:
+        session.add(SliderValue(trial_pk=trial.id, position=slot, value=value, scale_min=shape.scale_min,
+                                scale_max=shape.scale_max, updated_at=now))  # fmt: skip
+    else:
+        draft.value, draft.updated_at = value, now
+    return "stored"
+
+
+def slider_drafts(session: Session, trial: Trial, shape: AnswerShape) -> dict[str, int]:
+    """The values a slider page holds for a reload: its drafts, or its saved answers once submitted."""
+    if trial.submitted_at is not None:
+        return {p: next(iter(v.values())) for p, v in _stored_answers(session, trial, shape).items()}
+    return {
+        d.position: d.value
+        for d in session.scalars(select(SliderValue).where(SliderValue.trial_pk == trial.id))
+    }
+
+
 def _score(
     session: Session,
     participant: Participant,
@@ -233,7 +352,7 @@ def _score(
     check: AttentionCheck,
     passed: bool,
     now: datetime,
-    **stored: int | None,
+    **stored: int | str | None,
 ) -> None:
     session.add(
         AttentionResponse(
@@ -243,6 +362,8 @@ def _score(
             expected=check.answer,
             passed=passed,
             submitted_at=now,
+            scale_min=definition.scale_min,
+            scale_max=definition.scale_max,
             **stored,
         )
     )

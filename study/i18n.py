@@ -76,9 +76,15 @@ MESSAGES: dict[str, dict[str, str]] = {
         "listen_to_end": "Please listen to the end before answering.",
         "saving": "Saving…",
         "save_failed_retrying": "Saving failed; trying again. Your answers stay on the page.",
-        "answer_all": "Please answer every question for all three animations.",
+        "answer_all": "Please answer every question for every animation.",
         "audio_blocked": "Your browser blocked the sound. Please press play again.",
         "load_failed": "This trial could not be loaded; please reload the page.",
+        "position_centre-left": "Centre left",
+        "position_centre-right": "Centre right",
+        "slot_label": "Animation {n}",
+        "listen_each": "Play each animation to the end to unlock its slider.",
+        "rate_all": "Please set every slider before continuing.",
+        "choose_all": "Please choose an answer for every question.",
     },
     "ja": {
         "welcome_heading": "ようこそ",
@@ -147,9 +153,15 @@ MESSAGES: dict[str, dict[str, str]] = {
         "listen_to_end": "回答する前に最後まで聞いてください。",
         "saving": "保存中…",
         "save_failed_retrying": "保存に失敗しました。再試行しています。回答はページに残っています。",
-        "answer_all": "三つのアニメーションすべてについて、すべての質問に答えてください。",
+        "answer_all": "すべてのアニメーションについて、すべての質問に答えてください。",
         "audio_blocked": "ブラウザが音声の再生をブロックしました。もう一度再生ボタンを押してください。",
         "load_failed": "この試行を読み込めませんでした。ページを再読み込みしてください。",
+        "position_centre-left": "中央左",
+        "position_centre-right": "中央右",
+        "slot_label": "アニメーション{n}",
+        "listen_each": "各アニメーションを最後まで再生すると、そのスライダーを動かせるようになります。",
+        "rate_all": "次へ進む前に、すべてのスライダーを設定してください。",
+        "choose_all": "すべての質問について回答を選んでください。",
     },
 }
 TRIAL_TEXT_KEYS = (
@@ -162,6 +174,12 @@ TRIAL_TEXT_KEYS = (
     "audio_blocked",
     "load_failed",
 )
+# the texts each protocol's page adds to those (the page config's `text`, docs/study.md)
+PROTOCOL_TEXT_KEYS = {
+    "side-by-side": (),
+    "sliders": ("listen_each", "rate_all"),
+    "pairwise": ("choose_all",),
+}
 assert MESSAGES["en"].keys() == MESSAGES["ja"].keys(), "every text needs both languages"
 
 

@@ -15,12 +15,13 @@ from typing import Any
 from flask import current_app
 from sqlalchemy import select, update
 
-from contracts import CHECKS_NAME, manifest_problems
+from contracts import CHECKS_NAME, NATURAL, manifest_problems, upgrade_manifest
 from study.checks import read_checks
 from study.db import write_transaction
 from study.definition import DEFAULT_DEFINITION, StudyDefinition, load_definition
 from study.files import sha256_file, sha256_json
 from study.models import Stimulus, Study, Utterance
+from study.protocols import SIDE_BY_SIDE, SLIDERS
 
 
 class ManifestError(ValueError):
@@ -43,23 +44,54 @@ def read_manifest(path: Path) -> object:
 
 
 def definition_problems(data: dict[str, Any], definition: StudyDefinition, src: str) -> list[str]:
-    """Whether a manifest fits the definition: the same set of conditions (the manifest's order is its
-    writer's; the definition's order is the designs' O, P, M), one utterance per trial. Fields of the wrong
-    type are left to the contract's problems."""
+    """Whether a (version 2) manifest fits the definition: every condition the definition names is in it
+    (the manifest may hold more), a hidden reference is a natural recording, enough utterances (the
+    side-by-side design shows each once: exactly n_trials), and one kind of stimulus (motion or video) per
+    page where the page plays one clock for all (side-by-side, pairwise). Fields of the wrong type are left to
+    the contract's problems."""
     problems = []
     conditions = data.get("conditions")
-    if isinstance(conditions, list) and {c for c in conditions if isinstance(c, str)} != set(
-        definition.conditions
-    ):
+    if not isinstance(conditions, list) or not all(isinstance(c, dict) for c in conditions):
+        return problems
+    roles = {c.get("name"): c.get("role") for c in conditions}
+    missing = [c for c in definition.conditions if c not in roles]
+    if missing:
         problems.append(
-            f"{src}: conditions: the study definition uses {list(definition.conditions)}, "
-            f"the manifest has {conditions}"
+            f"{src}: conditions: the study definition uses {list(definition.conditions)}; the manifest has "
+            f"{list(roles)}, not {missing}"
         )
-    if isinstance(data.get("utterances"), list) and len(data["utterances"]) != definition.n_trials:
-        problems.append(
-            f"{src}: utterances: the study definition has n_trials = {definition.n_trials}, "
-            f"the manifest {len(data['utterances'])} utterances"
-        )
+    for name in definition.reference_conditions:
+        if name in roles and roles[name] != NATURAL:
+            problems.append(
+                f"{definition.source}: reference_conditions: {name!r} is a hidden reference, but "
+                f"the manifest {src} gives it role {roles[name]!r}, not {NATURAL!r}"
+            )
+    utterances = data.get("utterances")
+    if isinstance(utterances, list):
+        n = len(utterances)
+        if definition.protocol == SIDE_BY_SIDE and n != definition.n_trials:
+            problems.append(
+                f"{src}: utterances: the study definition has n_trials = {definition.n_trials}, "
+                f"the manifest {n} utterances"
+            )
+        elif n < definition.n_trials:
+            problems.append(
+                f"{src}: utterances: the study definition shows n_trials = {definition.n_trials} pages, each "
+                f"a different utterance, the manifest has {n}"
+            )
+    stimuli = data.get("stimuli")
+    if definition.protocol != SLIDERS and isinstance(stimuli, list):
+        kinds = {
+            s.get("kind")
+            for s in stimuli
+            if isinstance(s, dict) and s.get("condition") in definition.conditions
+        }
+        if len(kinds) > 1:
+            problems.append(
+                f"{src}: stimuli: a {definition.protocol} page plays all its figures on one clock, so its "
+                f"stimuli are all motion or all video; the definition's conditions have "
+                f"{sorted(map(str, kinds))}"
+            )
     return problems
 
 
@@ -93,6 +125,7 @@ def validate_manifest(manifest_path: Path, definition: StudyDefinition) -> dict[
     data = read_manifest(src)
     problems = manifest_problems(data, source=str(src))
     if isinstance(data, dict):
+        data = upgrade_manifest(data)  # a version-1 manifest, as version 2 (parts of the wrong type kept)
         problems += definition_problems(data, definition, str(src))
     if not problems:
         problems = file_problems(data, src.parent, str(src))
@@ -166,6 +199,7 @@ def load_stimuli(
             fps=float(data["fps"]),
             checks=checks,
             checks_sha256=checks_sha,
+            protocol=definition.protocol,
             is_active=True,
         )
         session.add(study)
@@ -195,12 +229,16 @@ def load_stimuli(
                     fps=float(s["fps"]),
                     n_frames=s["n_frames"],
                     donor=s.get("donor"),
+                    kind=s["kind"],
+                    container=s.get("container"),
                 )
             )
     n = len(data["utterances"])
     n_conditions = len(definition.conditions)
+    listed = len(data["conditions"])
+    of = "" if listed == n_conditions else f" (of the manifest's {listed})"
     n_clips = len(checks["clips"])
     return (
-        f"loaded study {data['study_id']!r}: {n} utterances x {n_conditions} conditions and {n_clips} spoken "
-        "check clips, all sha256 verified"
+        f"loaded study {data['study_id']!r}: {n} utterances x {n_conditions} conditions{of} and {n_clips} "
+        "spoken check clips, all sha256 verified"
     )

@@ -1,5 +1,6 @@
-"""The files the participant pages load: stimulus audio and motion behind opaque per-trial tokens (an in-trial
-check's spoken instruction for its page), the sound check's spoken number made on the fly (study/checks.py),
+"""The files the participant pages load: stimulus audio, motion and video behind opaque per-page tokens (an
+in-trial check's spoken instruction for its page, a slider slot's own audio or a check slot's clip), the
+sound check's spoken number made on the fly (study/checks.py),
 the page's own scripts and styles (static/) and three.js from the npm install, both under versioned URLs.
 View functions: participant.media, .sound_check_audio and .vendor_three are registered by
 study/participant.py, the `static` endpoint by study/__init__.py.
@@ -12,15 +13,16 @@ import json
 import re
 from pathlib import Path
 
-from flask import Response, abort, current_app, send_file, send_from_directory, url_for
-from sqlalchemy import select
+from flask import Response, abort, current_app, request, send_file, send_from_directory, url_for
+from sqlalchemy import or_, select
 from werkzeug.security import safe_join
 
 from study.checks import number_wav
 from study.context import visit
-from study.models import Trial, TrialSlot
+from study.models import Stimulus, Trial, TrialSlot
 
 MEDIA_TOKEN_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
+VIDEO_MIMETYPES = {"mp4": "video/mp4", "webm": "video/webm"}
 STIMULUS_MAX_AGE_S = 3600
 # A versioned URL names one content for good (a deploy changes the version), so the browser may keep it a
 # year and never revalidate; an unversioned or outdated URL gets the current file, revalidated each time.
@@ -42,6 +44,9 @@ def send_stimulus(folder: Path, rel_path: str, mimetype: str) -> Response:
     # no-transform: sent as stored, never compressed (by the app or a proxy): compressed sizes differ by
     # condition (a predicted BVH compresses worse than its original), which would let a page tell them apart
     response.headers["Cache-Control"] = f"private, max-age={STIMULUS_MAX_AGE_S}, no-transform"
+    if mimetype in VIDEO_MIMETYPES.values():
+        # a <video> asks for byte ranges (to start, and to seek); still no validator that tells files apart
+        response.make_conditional(request, accept_ranges=True, complete_length=response.content_length)
     return response
 
 
@@ -57,18 +62,33 @@ def sound_check_audio():
     return response
 
 
+def stimulus_mimetype(stimulus: Stimulus) -> str:
+    """A motion as text (BVH); a video by its container."""
+    return VIDEO_MIMETYPES[stimulus.container] if stimulus.kind == "video" else "text/plain"
+
+
 def media(token: str):
-    """GET /m/<token>: a trial's audio or motion file by its opaque token, only for the session owning it."""
+    """GET /m/<token>: a page's audio, motion or video file by its opaque token, only for the session owning
+    it."""
     if not MEDIA_TOKEN_RE.fullmatch(token):
         abort(404)  # not a token the app hands out (secrets.token_urlsafe): no query for it
     v = visit(live=False)
     row = v.session.execute(
         select(TrialSlot)
         .join(Trial)
-        .where(TrialSlot.media_token == token, Trial.participant_pk == v.participant.id)
+        .where(
+            or_(TrialSlot.media_token == token, TrialSlot.audio_token == token),
+            Trial.participant_pk == v.participant.id,
+        )
     ).scalar_one_or_none()
-    if row is not None:
-        return send_stimulus(v.study.stimuli_dir, row.stimulus.path, "text/plain")
+    if row is not None and row.media_token == token:
+        return send_stimulus(v.study.stimuli_dir, row.stimulus.path, stimulus_mimetype(row.stimulus))
+    if row is not None:  # a slider slot's own audio: a check's spoken clip, or the segment's speech
+        if row.check_id is not None:
+            check = v.study.definition.check(row.check_id)
+            clip = v.study.checks.clip(check.clip, v.participant.language)
+            return send_stimulus(v.study.stimuli_dir, clip.path, "audio/wav")
+        return send_stimulus(v.study.stimuli_dir, row.trial.utterance.audio_path, "audio/wav")
     trial_row = v.session.scalars(
         select(Trial).where(Trial.audio_token == token, Trial.participant_pk == v.participant.id)
     ).one_or_none()

@@ -1,9 +1,11 @@
 """The study database: SQLAlchemy 2.0 typed models, the rules that keep answers sound written as constraints.
 
-Loaded stimuli (studies with their spoken checks, utterances, stimuli), participants with their list and
-realised trials (rating trials and in-trial attention checks), the answers, attention-check results, playback
-events, and the researcher's credential. The export view over them is in
-study/schema.py; the bounds of the constraints come from their one definition (the scale, the event types).
+Loaded stimuli (studies with their protocol and spoken checks, utterances, stimuli), participants with their
+group, list and realised pages (rating pages and in-trial attention checks) with their slots, the answers (a
+slider page's drafts apart), attention-check results, playback events, and the researcher's credential. The
+export view over them is in study/schema.py; the bounds of the constraints come from their one definition
+(the positions and protocols of study/protocols.py, the event types of study/payload.py). Every answer row
+carries the scale it was given on, and a CHECK keeps the value on that scale.
 """
 
 from __future__ import annotations
@@ -24,9 +26,8 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
-from study.definition import SCALE_MAX, SCALE_MIN
-from study.design import POSITIONS
 from study.payload import EVENT_TYPES
+from study.protocols import POSITIONS, PROTOCOLS, SCALE_LIMIT, SLOTS
 
 
 def _one_of(column: str, values: tuple[str, ...]) -> str:
@@ -37,8 +38,14 @@ POSITION_CHECK = _one_of("position", POSITIONS)
 # active: taking part; completed: every page answered; expired: the reservation ran out; screened_out: ended
 # early by the sound check or an exclusion rule (shown the screened-out code, never the completion code)
 PARTICIPANT_STATUSES = ("active", "completed", "expired", "screened_out")
-CHECK_KINDS = ("page", "trial")
-SCALE_CHECK = f"BETWEEN {SCALE_MIN} AND {SCALE_MAX}"
+CHECK_KINDS = ("page", "trial", "slot")
+STIMULUS_KINDS = ("motion", "video")
+# the stored scale of an answer row: any integers within +-SCALE_LIMIT, min below max
+SCALE_BOUNDS = f"scale_min < scale_max AND scale_min >= -{SCALE_LIMIT} AND scale_max <= {SCALE_LIMIT}"
+
+
+def _on_scale(column: str) -> str:
+    return f"{column} BETWEEN scale_min AND scale_max"
 
 
 def utcnow() -> datetime:
@@ -58,6 +65,7 @@ class Study(Base):
     """One loaded stimulus set with the definition it runs under; exactly one is active at a time."""
 
     __tablename__ = "studies"
+    __table_args__ = (CheckConstraint(_one_of("protocol", PROTOCOLS), name="study_protocol"),)
 
     id: Mapped[int] = mapped_column(primary_key=True)
     study_id: Mapped[str] = mapped_column(String(200), unique=True)  # manifest study_id
@@ -69,6 +77,7 @@ class Study(Base):
     fps: Mapped[float] = mapped_column(Float)
     checks: Mapped[dict | None] = mapped_column(JSON)  # checks.json of the folder, when it has one
     checks_sha256: Mapped[str | None] = mapped_column(String(64))
+    protocol: Mapped[str] = mapped_column(String(16))  # the definition's, for the export view
     is_active: Mapped[bool] = mapped_column(Boolean, default=True)
     loaded_at: Mapped[datetime] = mapped_column(default=utcnow)
 
@@ -100,7 +109,10 @@ class Utterance(Base):
 
 class Stimulus(Base):
     __tablename__ = "stimuli"
-    __table_args__ = (UniqueConstraint("utterance_pk", "condition"),)
+    __table_args__ = (
+        UniqueConstraint("utterance_pk", "condition"),
+        CheckConstraint(_one_of("kind", STIMULUS_KINDS), name="stimulus_kind"),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     utterance_pk: Mapped[int] = mapped_column(ForeignKey("utterances.id"))
@@ -112,6 +124,8 @@ class Stimulus(Base):
     fps: Mapped[float]
     n_frames: Mapped[int]
     donor: Mapped[str | None] = mapped_column(String(200))
+    kind: Mapped[str] = mapped_column(String(8), default="motion")  # motion: BVH; video: MP4 or WebM
+    container: Mapped[str | None] = mapped_column(String(8))  # a video's: mp4 or webm
 
     utterance: Mapped[Utterance] = relationship(back_populates="stimuli")
 
@@ -133,9 +147,10 @@ class Participant(Base):
     recruitment_id: Mapped[str | None] = mapped_column(String(200))  # PROLIFIC_PID; never exported
     recruitment_study_id: Mapped[str | None] = mapped_column(String(200))
     recruitment_session_id: Mapped[str | None] = mapped_column(String(200))
+    group_id: Mapped[str] = mapped_column(String(32))  # the definition's group of the participant's list
     list_id: Mapped[int]
     seed: Mapped[int]
-    trial_order: Mapped[list] = mapped_column(JSON)  # utterance indices in the order shown
+    trial_order: Mapped[list] = mapped_column(JSON)  # utterance indices of the rating pages in page order
     language: Mapped[str] = mapped_column(String(8))
     status: Mapped[str] = mapped_column(String(16), default="active")
     started_at: Mapped[datetime] = mapped_column(default=utcnow)
@@ -161,11 +176,11 @@ class Participant(Base):
 
 
 class Trial(Base):
-    """One page of the realised order: an utterance, its three slots; answered when `submitted_at` is set.
+    """One page of the realised order: an utterance and its slots; answered when `submitted_at` is set.
 
-    A rating trial has `check_id` NULL and trial_index 0..n_trials-1; an in-trial attention check (its audio
-    the check's spoken instruction, its answers scored, never exported as ratings) has the check's id and
-    trial_index n_trials + k."""
+    A rating page has `check_id` NULL and trial_index 0..n_trials-1; a side-by-side in-trial attention check
+    (its audio the check's spoken instruction, its answers scored, never exported as ratings) has the check's
+    id and trial_index n_trials + k. (A slider page's HEMVIP check is a slot of a rating page.)"""
 
     __tablename__ = "trials"
     __table_args__ = (
@@ -189,51 +204,88 @@ class Trial(Base):
 
 
 class TrialSlot(Base):
-    """Which stimulus is shown at a position of a trial, behind an opaque media token."""
+    """Which stimulus is shown at a position (or slider slot) of a page, behind opaque media tokens: the
+    motion or video, and the slot's own audio (a slider slot played with the segment's speech, or a HEMVIP
+    check slot's spoken instruction, `check_id`)."""
 
     __tablename__ = "trial_slots"
     __table_args__ = (
         UniqueConstraint("trial_pk", "position"),
+        UniqueConstraint("trial_pk", "slot"),
         CheckConstraint(POSITION_CHECK, name="slot_position"),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     trial_pk: Mapped[int] = mapped_column(ForeignKey("trials.id"))
-    slot: Mapped[int]  # 0, 1, 2 = left, centre, right
-    position: Mapped[str] = mapped_column(String(8))
+    slot: Mapped[int]  # 0-based screen order: left, centre, right or slot1, slot2, ...
+    position: Mapped[str] = mapped_column(String(16))
     stimulus_pk: Mapped[int] = mapped_column(ForeignKey("stimuli.id"))
     media_token: Mapped[str] = mapped_column(String(64), unique=True)
+    audio_token: Mapped[str | None] = mapped_column(String(64), unique=True)
+    check_id: Mapped[str | None] = mapped_column(String(32))
 
     trial: Mapped[Trial] = relationship(back_populates="slots")
     stimulus: Mapped[Stimulus] = relationship()
 
 
 class Rating(Base):
+    """One answer of a saved page: the rating of the figure at `position` on question `question`, on the scale
+    stored with it (the definition's: 1..7, 0..100, -2..2 or a forced choice -1/1, which refuses 0)."""
+
     __tablename__ = "ratings"
     __table_args__ = (
         UniqueConstraint("trial_pk", "position", "question"),
-        CheckConstraint(f"rating {SCALE_CHECK}", name="rating_range"),
+        CheckConstraint(SCALE_BOUNDS, name="rating_scale"),
+        CheckConstraint(_on_scale("rating"), name="rating_range"),
+        CheckConstraint("NOT forced_choice OR rating <> 0", name="rating_forced_choice"),
         CheckConstraint(POSITION_CHECK, name="rating_position"),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     trial_pk: Mapped[int] = mapped_column(ForeignKey("trials.id"))
-    position: Mapped[str] = mapped_column(String(8))
+    position: Mapped[str] = mapped_column(String(16))
     question: Mapped[str] = mapped_column(String(32))
     rating: Mapped[int]
+    scale_min: Mapped[int]
+    scale_max: Mapped[int]
+    forced_choice: Mapped[bool] = mapped_column(default=False)
 
     trial: Mapped[Trial] = relationship(back_populates="ratings")
 
 
+class SliderValue(Base):
+    """A slider set on a page not yet submitted (kept so that a reload shows it again); the submission copies
+    the page's values into `ratings` (or a check slot's into `attention_responses`)."""
+
+    __tablename__ = "slider_values"
+    __table_args__ = (
+        UniqueConstraint("trial_pk", "position"),
+        CheckConstraint(SCALE_BOUNDS, name="slider_scale"),
+        CheckConstraint(_on_scale("value"), name="slider_range"),
+        CheckConstraint(_one_of("position", SLOTS), name="slider_position"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    trial_pk: Mapped[int] = mapped_column(ForeignKey("trials.id"))
+    position: Mapped[str] = mapped_column(String(16))
+    value: Mapped[int]
+    scale_min: Mapped[int]
+    scale_max: Mapped[int]
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
 class AttentionResponse(Base):
-    """An attention check's result; kept apart so the ratings export stays 135 rows a participant. A page
-    check stores its one `answer`; an in-trial check links its trial (whose 9 answers are that trial's
-    ratings rows) and the largest distance of those answers from the expected one."""
+    """An attention check's result; kept apart so the ratings export holds only ratings. A page check stores
+    its one `answer`; an in-trial check links its trial (whose answers are that trial's ratings rows, never
+    exported) and the largest distance of those answers from the expected one; a HEMVIP check slot its
+    slider's value (`answer`), its trial and slot (`position`) and the distance."""
 
     __tablename__ = "attention_responses"
     __table_args__ = (
         UniqueConstraint("participant_pk", "check_id"),
-        CheckConstraint(f"answer IS NULL OR answer {SCALE_CHECK}", name="attention_answer_range"),
+        CheckConstraint(SCALE_BOUNDS, name="attention_scale"),
+        CheckConstraint(f"answer IS NULL OR {_on_scale('answer')}", name="attention_answer_range"),
+        CheckConstraint(_on_scale("expected"), name="attention_expected_range"),
         CheckConstraint(_one_of("kind", CHECK_KINDS), name="attention_kind"),
     )
 
@@ -243,23 +295,31 @@ class AttentionResponse(Base):
     kind: Mapped[str] = mapped_column(String(8), default="page")
     answer: Mapped[int | None]
     trial_pk: Mapped[int | None] = mapped_column(ForeignKey("trials.id"))
+    position: Mapped[str | None] = mapped_column(String(16))
     max_deviation: Mapped[int | None]
     expected: Mapped[int]
+    scale_min: Mapped[int]
+    scale_max: Mapped[int]
     passed: Mapped[bool]
     submitted_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
 class Event(Base):
-    """A playback event reported by the trial page, with the client's and the server's clocks."""
+    """A playback event reported by the trial page, with the client's and the server's clocks; on a slider
+    page, the slot whose stimulus it is about."""
 
     __tablename__ = "events"
-    __table_args__ = (CheckConstraint(_one_of("type", EVENT_TYPES), name="event_type"),)
+    __table_args__ = (
+        CheckConstraint(_one_of("type", EVENT_TYPES), name="event_type"),
+        CheckConstraint(f"slot IS NULL OR {_one_of('slot', SLOTS)}", name="event_slot"),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     trial_pk: Mapped[int] = mapped_column(ForeignKey("trials.id"), index=True)
     type: Mapped[str] = mapped_column(String(32))
     t_client_ms: Mapped[float]
     audio_time_s: Mapped[float | None]
+    slot: Mapped[str | None] = mapped_column(String(8))
     received_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 

@@ -1,6 +1,7 @@
 """The participant's routes (blueprint "participant"): entry and consent, instructions with the sound check,
-the trial pages (rating trials and in-trial checks) and their events, instructed-answer pages, the end page,
-and the media of study/media.py. Every step is derived from the database (study/flow.py), never from the page.
+the trial pages of the study's protocol (rating pages and in-trial checks), their events and a slider page's
+values, instructed-answer pages, the end page, and the media of study/media.py. Every step is derived from
+the database (study/flow.py), never from the page.
 
 The session cookie holds only the participant's public id; a reload, a second tab or a lost connection resumes
 at the first unanswered step. Every form answers a repeat of the same submission as it answered the first and
@@ -45,13 +46,15 @@ from study.flow import (
     page_number,
     require_live,
     save_attention_check,
+    save_slider_value,
     save_trial,
 )
 from study.i18n import choose_language, t
 from study.models import Event, Participant, Utterance
 from study.outcomes import outcome_for
-from study.payload import recruitment_params, validate_answers, validate_events
-from study.trial_page import render_trial, trial_config
+from study.payload import recruitment_params, validate_events
+from study.protocols import PAIRWISE, SLIDERS
+from study.trial_page import page_config, render_trial, trial_view
 
 bp = Blueprint("participant", __name__)
 bp.add_url_rule("/p/sound-check.wav", view_func=media.sound_check_audio, methods=["GET"])
@@ -64,14 +67,17 @@ CONSENT_ID_RE = re.compile(r"[A-Za-z0-9_-]{16,64}")
 
 
 def announced_minutes(study: ActiveStudy, lang: str) -> int:
-    """The study's length as the welcome page announces it: every clip once (the utterances, the in-trial
-    checks' instructions in `lang`) plus the definition's overhead per page and per study."""
+    """The study's length as the welcome page announces it: every clip a page plays once (an utterance of
+    average length per page, on a slider page once per slot of its largest group; the checks' clips in
+    `lang`) plus the definition's overhead per page and per study."""
     d = study.definition
-    speech_s = get_session().scalar(
-        select(func.coalesce(func.sum(Utterance.duration_s), 0.0)).where(Utterance.study_pk == study.pk)
+    mean_s = get_session().scalar(
+        select(func.coalesce(func.avg(Utterance.duration_s), 0.0)).where(Utterance.study_pk == study.pk)
     )
-    checks_s = sum(study.checks.clip(c.clip, lang).duration_s for c in d.trial_checks)
-    return d.timing.minutes(float(speech_s) + checks_s, d.n_pages)
+    plays_per_page = max(g.page_size for g in d.groups) if d.protocol == SLIDERS else 1
+    speech_s = float(mean_s) * d.n_trials * plays_per_page
+    checks_s = sum(study.checks.clip(c.clip, lang).duration_s for c in d.attention_checks if c.clip)
+    return d.timing.minutes(speech_s + checks_s, d.n_pages)
 
 
 def _render_entry(
@@ -322,47 +328,68 @@ def trial(trial_index: int):
     current = load_trial(v.session, v.participant, trial_index)
     after = following_trial_index(d, step)
     following = load_trial(v.session, v.participant, after) if after is not None else None
-    config = trial_config(v.study, current, following)
-    heading = t("trial_heading", n=page_number(v.session, v.participant, d), total=d.n_pages)
-    return render_trial(v.study, config, heading=heading)
+    view = trial_view(v.study, v.participant, current, v.session)
+    number = page_number(v.session, v.participant, d)
+    config = page_config(
+        v.study,
+        view,
+        page=number,
+        n_pages=d.n_pages,
+        prefetch=trial_view(v.study, v.participant, following, v.session) if following else None,
+        submit_url=url_for("participant.trial_submit", trial_index=trial_index),
+        events_url=url_for("participant.trial_events", trial_index=trial_index),
+        value_url=url_for("participant.slider_value", trial_index=trial_index)
+        if d.protocol == SLIDERS
+        else None,
+    )
+    heading = t("trial_heading", n=number, total=d.n_pages)
+    return render_trial(v.study, config, view, heading=heading)
 
 
 @bp.post("/p/trial/<int:trial_index>")
 def trial_submit(trial_index: int):
-    """Store a trial page's answers in one transaction, once the server saw its clip played to the end; an
-    identical resubmission changes nothing."""
+    """Store a page's answers in one transaction, once the server saw its clip (each of its slots) played to
+    the end; an identical resubmission changes nothing."""
     study = running_study()
-    d = study.definition
-    answers, response_time_ms = validate_answers(
-        json_body(), d.question_ids, scale_min=d.scale_min, scale_max=d.scale_max
-    )
+    body = json_body()
     with write_transaction() as session:
         v = visit(session, study=study, for_update=True)
-        status, step = save_trial(
-            session, v.participant, study, trial_index, answers, response_time_ms, v.now
-        )
+        status, step = save_trial(session, v.participant, study, trial_index, body, v.now)
         next_url = step_url(step)
     return jsonify({"status": status, "next_url": next_url})
+
+
+@bp.post("/p/trial/<int:trial_index>/value")
+def slider_value(trial_index: int):
+    """Keep one slider's value of the current slider page (a draft until the page is submitted), once the
+    server saw that slot played to the end."""
+    study = running_study()
+    body = json_body()
+    with write_transaction() as session:
+        v = visit(session, study=study, for_update=True)
+        status = save_slider_value(session, v.participant, study, trial_index, body, v.now)
+    return jsonify({"status": status})
 
 
 @bp.post("/p/trial/<int:trial_index>/events")
 def trial_events(trial_index: int):
     """Log playback events with the server's receive time, for the current trial page or one already answered
     (a beacon sent as the page is left); the CSRF token comes as X-CSRFToken or, from sendBeacon, as a body
-    field."""
+    field. A slider page's events name their slot."""
     body = json_body(force=True)
     token = request.headers.get("X-CSRFToken") or (body.get("csrf_token") if isinstance(body, dict) else None)
     try:
         validate_csrf(token)
     except Exception as exc:  # flask-wtf raises ValidationError for a missing, bad or expired token
         raise CSRFError(str(exc)) from None
-    events = validate_events(body)
     study = running_study()
     with write_transaction() as session:
         v = visit(session, study=study)
         current = load_trial(session, v.participant, trial_index)
         if current is None:
             raise ParticipantError(404, "not_found", f"trial {trial_index} does not exist")
+        slots = tuple(s.position for s in current.slots) if study.definition.protocol == SLIDERS else ()
+        events = validate_events(body, slots)
         if current.submitted_at is None:
             # a later trial's events logged in advance would let its answers through without listening then
             step = next_step(session, v.participant, study.definition)
@@ -384,7 +411,9 @@ def _render_check(study: ActiveStudy, check_id: str, *, error: str | None = None
             "check.html",
             check_id=check.id,
             text=check.text[g.lang],
-            scale=list(enumerate(d.scale[g.lang], start=d.scale_min)),
+            scale=d.scale.points(g.lang),
+            # a pairwise preference's values (+2 ... -2 for the left figure) mean nothing to a participant
+            show_values=d.protocol != PAIRWISE,
             error=error,
             reload=status == 409,
         ),
@@ -409,7 +438,7 @@ def attention_check_submit(check_id: str):
     if check is None or check.kind != "page":
         abort(404)
     answer = request.form.get("answer", "")
-    if not answer.isdecimal() or not d.scale_min <= int(answer) <= d.scale_max:
+    if not re.fullmatch(r"-?[0-9]{1,3}", answer) or not d.scale.allows(int(answer)):
         session_participant(get_session(), study)  # sets the language of the page
         return _render_check(study, check_id, error=t("attention_required"), status=400)
     try:

@@ -20,8 +20,11 @@ from study.models import Base, utcnow
 from study.schema import RATINGS_EXPORT_VIEW, create_schema
 
 # 1: the databases made before the version was recorded (they have no schema_info table)
-# 2: the first recorded version. A change of the tables or the view makes the next number
-SCHEMA_VERSION = 2
+# 2: the first recorded version
+# 3: the protocols of issue 13: any number of slots, answers on their stored scale, slider drafts, slot
+#    events and check slots, the study's protocol, pairwise other_condition in the view. A change of the
+#    tables or the view makes the next number
+SCHEMA_VERSION = 3
 LEGACY_VERSION = 1
 SCHEMA_INFO = Table(
     "schema_info",

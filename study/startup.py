@@ -12,7 +12,7 @@ from flask import Flask, current_app
 from sqlalchemy import select
 from sqlalchemy.exc import SQLAlchemyError
 
-from contracts import MANIFEST_NAME
+from contracts import CHECKS_NAME, MANIFEST_NAME
 from study.active import active_study
 from study.db import get_session, init_db
 from study.definition import DEFAULT_DEFINITION, load_definition
@@ -75,7 +75,8 @@ def prepare_app(app: Flask, stimuli_dir: str | Path | None) -> list[str]:
 
 def verify_stimuli() -> tuple[str, list[str]]:
     """Every file of the active study (in the folder it is served from) hashed against the sha256 recorded
-    at loading, and the manifest against its own; returns (what was checked, the problems)."""
+    at loading: the manifest, its audio and motion, and the spoken checks (checks.json and each of its clips,
+    for a study loaded with them); returns (what was checked, the problems)."""
     study = active_study()
     if study is None:
         raise StartupError("no study is loaded: run `flask --app study load-stimuli MANIFEST`")
@@ -86,6 +87,9 @@ def verify_stimuli() -> tuple[str, list[str]]:
         entries.append((utt.audio_path, utt.audio_sha256))
     stimuli = session.scalars(select(Stimulus).join(Utterance).where(Utterance.study_pk == study.pk))
     entries += [(s.path, s.sha256) for s in stimuli]
+    if row.checks_sha256:
+        entries.append((CHECKS_NAME, row.checks_sha256))
+        entries += [(c["path"], c["sha256"]) for c in (row.checks or {}).get("clips", [])]
     problems = []
     for relative, expected in entries:
         path = study.stimuli_dir / relative

@@ -27,14 +27,17 @@ from werkzeug.serving import make_server
 from contracts import (
     CHECKS_NAME,
     CHECKS_SCHEMA_VERSION,
-    DONOR_CONDITION,
     MANIFEST_NAME,
+    MISMATCHED,
+    NATURAL,
     SCHEMA_VERSION,
+    SYSTEM,
     digit_id,
+    rating_id,
 )
 from study import create_app
 from study.db import init_db
-from study.definition import SCALE_MAX, SCALE_MIN, load_definition
+from study.definition import load_definition
 from study.files import sha256_file
 from study.manifest import load_stimuli
 from study.models import utcnow
@@ -43,6 +46,11 @@ FIXTURE_FPS = 30.0
 FIXTURE_SR = 16000
 N_UTTERANCES = 15
 CONDITIONS = load_definition()[0].conditions  # the paper definition's, which the fixture study runs under
+# the roles of the fixture's condition names (any other name is a system: another model's motion)
+ROLES_OF = {"original": NATURAL, "mismatched": MISMATCHED}
+# the conditions of the fixture for the other protocols' definitions (genea-sliders.json, pairwise.json)
+SYSTEMS_CONDITIONS = ("original", "predicted", "mismatched", "rnn", "untrained")
+RATING_CHECKS = (23, 48, 81)  # the HEMVIP check clips "rate this one N" of the fixture's checks.json
 # (name, parent index, offset in cm); a small upper-body skeleton of 10 joints
 SKELETON: tuple[tuple[str, int, tuple[float, float, float]], ...] = (
     ("Hips", -1, (0.0, 95.0, 0.0)),
@@ -158,11 +166,16 @@ def _tone_wav(path: Path, duration_s: float, freq_hz: float) -> dict:
 
 
 def write_check_clips(
-    root: Path, *, languages: tuple[str, ...] = CHECK_LANGUAGES, answers: tuple[int, ...] = (2, 6)
+    root: Path,
+    *,
+    languages: tuple[str, ...] = CHECK_LANGUAGES,
+    answers: tuple[int, ...] = (2, 6),
+    ratings: tuple[int, ...] = RATING_CHECKS,
 ) -> Path:
-    """checks.json and its clips under `root` (contracts/checks.py): the ten digits per language and an
-    instruction clip `answer-N` per answer and language, as distinct tones; returns the checks.json path. The
-    fixture's stand-in for `python -m generator spoken-checks`, which speaks them with espeak-ng."""
+    """checks.json and its clips under `root` (contracts/checks.py): the ten digits per language, an
+    instruction clip `answer-N` per answer and a rating clip `rate-N` per rating and language, as distinct
+    tones; returns the checks.json path. The fixture's stand-in for `python -m generator spoken-checks`, which
+    speaks them with espeak-ng."""
     clips = []
     for k, lang in enumerate(languages):
         for d in range(10):
@@ -176,6 +189,12 @@ def write_check_clips(
             clips.append({"id": f"answer-{answer}", "language": lang, "kind": "instruction", "answer": answer,
                           "text": f"answer {answer} to every question", "source": "file", "path": rel,
                           **fields})  # fmt: skip
+        for value in ratings:
+            rel = f"checks/{lang}/{rating_id(value)}.wav"
+            fields = _tone_wav(root / rel, CHECK_CLIP_S, 500.0 + 3.0 * value)
+            clips.append({"id": rating_id(value), "language": lang, "kind": "rating", "answer": value,
+                          "text": f"rate this one {value}", "source": "file", "path": rel,
+                          **fields})  # fmt: skip
     document = {
         "schema_version": CHECKS_SCHEMA_VERSION,
         "created_utc": "2026-12-13T13:00:00Z",
@@ -187,9 +206,16 @@ def write_check_clips(
     return path
 
 
-def write_stimulus_folder(root: Path, *, study_id: str = "fixture", n_utterances: int = N_UTTERANCES) -> Path:
-    """Write `n_utterances` x 3 conditions of 2-3 s BVH + WAV, a manifest.json that passes the contract and
-    the spoken-check clips with their checks.json (write_check_clips); returns the manifest path."""
+def write_stimulus_folder(
+    root: Path,
+    *,
+    study_id: str = "fixture",
+    n_utterances: int = N_UTTERANCES,
+    conditions: tuple[str, ...] = CONDITIONS,
+) -> Path:
+    """Write `n_utterances` x `conditions` (the paper's three by default) of 2-3 s BVH + WAV, a manifest.json
+    (version 2: each condition with its role, ROLES_OF) that passes the contract and the spoken-check clips
+    with their checks.json (write_check_clips); returns the manifest path."""
     utterances, stimuli = [], []
     for u in range(n_utterances):
         name = f"utt_{u:04d}"
@@ -211,12 +237,13 @@ def write_stimulus_folder(root: Path, *, study_id: str = "fixture", n_utterances
                 },
             }
         )
-        for c, condition in enumerate(CONDITIONS):
+        for c, condition in enumerate(conditions):
             bvh = root / "motion" / name / f"{condition}.bvh"
             _write_bvh(bvh, _motion(n_frames, seed=10 * u + c))
             stimuli.append(
                 {
                     "id": f"{name}/{condition}",
+                    "kind": "motion",
                     "utterance": name,
                     "condition": condition,
                     "path": f"motion/{name}/{condition}.bvh",
@@ -224,7 +251,9 @@ def write_stimulus_folder(root: Path, *, study_id: str = "fixture", n_utterances
                     "duration_s": duration_s,
                     "fps": FIXTURE_FPS,
                     "n_frames": n_frames,
-                    "donor": f"utt_{(u + 1) % n_utterances:04d}" if condition == DONOR_CONDITION else None,
+                    "donor": f"utt_{(u + 1) % n_utterances:04d}"
+                    if ROLES_OF.get(condition) == MISMATCHED
+                    else None,
                 }
             )
     manifest = {
@@ -246,7 +275,14 @@ def write_stimulus_folder(root: Path, *, study_id: str = "fixture", n_utterances
             },
         },
         "fps": FIXTURE_FPS,
-        "conditions": list(CONDITIONS),
+        "conditions": [
+            {
+                "name": c,
+                "role": ROLES_OF.get(c, SYSTEM),
+                "origin": {"type": "recording" if c in ROLES_OF else "checkpoint"},
+            }
+            for c in conditions
+        ],
         "utterances": utterances,
         "stimuli": stimuli,
     }
@@ -369,10 +405,12 @@ def wav_duration_s(wav_bytes: bytes) -> float:
     return info.frames / info.samplerate
 
 
-def instructed_answers(answer: int, question_ids: tuple[str, ...], positions: tuple[str, ...]) -> dict:
-    """The 9 answers an in-trial check's voice asks for: `answer` to every question."""
-    if not SCALE_MIN <= answer <= SCALE_MAX:
-        raise ValueError(f"answer {answer} is not on the scale {SCALE_MIN}..{SCALE_MAX}")
+def instructed_answers(
+    answer: int, question_ids: tuple[str, ...], positions: tuple[str, ...], *, scale: tuple[int, int] = (1, 7)
+) -> dict:
+    """The answers an in-trial check's voice asks for: `answer` to every question at every position."""
+    if not scale[0] <= answer <= scale[1]:
+        raise ValueError(f"answer {answer} is not on the scale {scale[0]}..{scale[1]}")
     return {p: dict.fromkeys(question_ids, answer) for p in positions}
 
 

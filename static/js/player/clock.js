@@ -1,7 +1,9 @@
-// The one clock of a trial: the speech through Web Audio, and the time the listener hears now, which the page
+// The one clock of a playback: the speech through Web Audio, and the time the listener hears now, which the page
 // gives every character's mixer on each frame (stage.js). Web Audio, because its clock is continuous
 // (HTMLMediaElement.currentTime moves in coarse steps), it stops while the context is suspended (so motion
-// freezes with the sound) and an AudioBufferSourceNode cannot seek. No dependencies.
+// freezes with the sound) and an AudioBufferSourceNode cannot seek. A page with several stimuli (the slider
+// page) gives every slot its own clock on one shared AudioContext; a stimulus shown without sound runs on a
+// silent buffer of its length, so that it keeps the same clock, pause and end. No dependencies.
 
 /** The browser would not start the sound: an autoplay block, or a context that did not start in time. */
 export class AudioBlockedError extends Error {
@@ -15,15 +17,45 @@ const RESUME_TIMEOUT_MS = 2000;
 const STALE_STAMP_S = 0.1;
 const TAIL_MAX_MS = 500; // past the end, the heard time is taken as the duration after this long at the latest
 
-/** The speech of one trial and its heard time; `onended` is called when a playback's buffer has been rendered. */
+/**
+ * Wait for `start()` (a context's resume, a video's play) to settle, at most RESUME_TIMEOUT_MS: an autoplay block
+ * (NotAllowedError) or the time running out rejects with AudioBlockedError (`what` did not start); any other
+ * failure as it is.
+ */
+export async function startedInTime(start, what) {
+  let timer;
+  const timeout = new Promise((_, reject) => {
+    timer = setTimeout(() => reject(new AudioBlockedError(`${what} did not start`)), RESUME_TIMEOUT_MS);
+  });
+  try {
+    await Promise.race([start(), timeout]);
+  } catch (error) {
+    if (error.name === 'NotAllowedError' || error instanceof AudioBlockedError) {
+      throw new AudioBlockedError(error.message);
+    }
+    throw error;
+  } finally {
+    clearTimeout(timer);
+  }
+}
+
+/** One AudioContext for a page's clocks (browsers limit how many a page may open). */
+export function audioContext() {
+  return new AudioContext({ latencyHint: 'interactive' });
+}
+
+/**
+ * The speech of one playback and its heard time; `onended` is called when a playback's buffer has been
+ * rendered. `context`: an AudioContext shared with the page's other clocks (one of its own by default).
+ */
 export class AudioClock {
-  constructor() {
-    this.ctx = new AudioContext({ latencyHint: 'interactive' });
+  constructor({ context = null } = {}) {
+    this.ctx = context ?? audioContext();
     this.buffer = null;
     this.source = null;
     this.startedAt = 0; // context time of sample 0 of the current playback (heard when outputTime() reaches it)
     this.lastTimeS = 0;
-    this.state = 'idle'; // idle | playing | paused | ended
+    this.state = 'idle'; // idle | playing | paused | ended | stopped
     this.endedAtMs = 0;
     this.onended = () => {};
   }
@@ -34,26 +66,21 @@ export class AudioClock {
     return this.buffer.duration;
   }
 
+  /** A silent buffer of `durationS` seconds: a stimulus shown without its speech keeps the clock and its end. */
+  loadSilence(durationS) {
+    if (!(durationS > 0)) throw new RangeError(`a silent clip needs a duration above 0 s, got ${durationS}`);
+    const rate = this.ctx.sampleRate;
+    this.buffer = this.ctx.createBuffer(1, Math.max(1, Math.round(durationS * rate)), rate);
+    return this.buffer.duration;
+  }
+
   get durationS() {
     return this.buffer ? this.buffer.duration : 0;
   }
 
   async ensureRunning() {
     if (this.ctx.state === 'running') return;
-    let timer;
-    const timeout = new Promise((_, reject) => {
-      timer = setTimeout(() => reject(new AudioBlockedError('the audio context did not start')), RESUME_TIMEOUT_MS);
-    });
-    try {
-      await Promise.race([this.ctx.resume(), timeout]);
-    } catch (error) {
-      if (error.name === 'NotAllowedError' || error instanceof AudioBlockedError) {
-        throw new AudioBlockedError(error.message);
-      }
-      throw error;
-    } finally {
-      clearTimeout(timer);
-    }
+    await startedInTime(() => this.ctx.resume(), 'the audio context');
     if (this.ctx.state !== 'running') throw new AudioBlockedError(`the audio context is ${this.ctx.state}`);
   }
 
@@ -86,6 +113,16 @@ export class AudioClock {
     if (this.state !== 'playing') return;
     this.state = 'paused';
     await this.ctx.suspend();
+  }
+
+  /** End this playback where it is (another slot starts on the page): the next start is from the beginning. */
+  stop() {
+    if (this.source) {
+      this.source.onended = null;
+      this.source.stop();
+      this.source = null;
+    }
+    if (this.state === 'playing' || this.state === 'paused') this.state = 'stopped';
   }
 
   async resume() {

@@ -13,8 +13,10 @@ const RETRY_MAX_MS = 30000;
 const URGENT_TYPES = new Set(['play', 'replay', 'ended']);
 
 /**
- * The limits the server enforces on event batches, checked: {eventTypes: Set, maxPerBatch}.
- * A page without them cannot log anything the server would take, so it is refused at once, naming the key.
+ * The limits the server enforces on event batches, checked: {eventTypes: Set, maxPerBatch, slots}; `slots` is
+ * the Set of slot names every event must carry (the slider page's `limits.slot_required` and `limits.slots`),
+ * or null where an event carries none. A page without them cannot log anything the server would take, so it
+ * is refused at once, naming the key.
  */
 export function eventLimits(limits) {
   const where = '#trial-config limits';
@@ -27,13 +29,21 @@ export function eventLimits(limits) {
   if (!Number.isInteger(maxPerBatch) || maxPerBatch < 1) {
     throw new Error(`${where}.max_events_per_batch: must be a whole number >= 1, got ${JSON.stringify(maxPerBatch)}`);
   }
-  return { eventTypes: new Set(types), maxPerBatch };
+  let slots = null;
+  if (limits.slot_required === true) {
+    if (!Array.isArray(limits.slots) || limits.slots.length === 0) {
+      throw new Error(`${where}.slots: must list the slot names when slot_required, got ${JSON.stringify(limits.slots)}`);
+    }
+    slots = new Set(limits.slots);
+  }
+  return { eventTypes: new Set(types), maxPerBatch, slots };
 }
 
 /** Batched, fire-and-forget with retry; `beacon()` hands whatever is queued to sendBeacon. */
 export class EventLog {
   constructor(url, csrfToken, limits) {
-    const { eventTypes, maxPerBatch } = eventLimits(limits);
+    const { eventTypes, maxPerBatch, slots } = eventLimits(limits);
+    this.slots = slots;
     this.url = url;
     this.csrfToken = csrfToken;
     this.eventTypes = eventTypes;
@@ -44,12 +54,21 @@ export class EventLog {
     this.timer = null;
   }
 
-  log(type, audioTimeS) {
+  /** Queue one event; `fields` are the page's own keys for it (the slot of a page with several stimuli). */
+  log(type, audioTimeS, fields = {}) {
     // The server refuses a whole batch over one unknown type (a 4xx, not retried), so refuse it here instead.
     if (!this.eventTypes.has(type)) {
       throw new Error(`event type "${type}" is not one the server takes: ${[...this.eventTypes].join(', ')}`);
     }
-    this.queue.push({ type, t_client_ms: Math.round(performance.now() * 10) / 10, audio_time_s: audioTimeS });
+    // The server wants a slot on every event of a slider page, and none on any other page.
+    if (this.slots !== null && !this.slots.has(fields.slot)) {
+      throw new Error(`event ${type}: slot "${fields.slot}" is not one of the page's: ${[...this.slots].join(', ')}`);
+    }
+    if (this.slots === null && fields.slot !== undefined) {
+      throw new Error(`event ${type}: this page's events carry no slot, got "${fields.slot}"`);
+    }
+    const tClientMs = Math.round(performance.now() * 10) / 10;
+    this.queue.push({ ...fields, type, t_client_ms: tClientMs, audio_time_s: audioTimeS });
     if (URGENT_TYPES.has(type) || this.queue.length >= Math.min(EVENT_BATCH, this.maxPerBatch)) this.flush();
     else if (this.timer === null) this.timer = setTimeout(() => this.flush(), EVENT_FLUSH_MS);
   }

@@ -1,17 +1,29 @@
-// The stage: one WebGL canvas with three viewports (left, centre, right), one scene, camera and AnimationMixer
-// per character; how a character is drawn is humanoid.js's (or figure.js's sticks). Takes parsed motions
-// (bvh.js); the page sets every mixer to the audio clock's time (clock.js) and asks for a frame. Depends on
-// three.js alone.
+// The stage: one WebGL canvas (browsers cap a page's WebGL contexts at 8-16) with one scene, camera and
+// AnimationMixer per character, drawn side by side in a viewport each (the side-by-side and pairwise pages) or
+// one at a time over the whole canvas (the slider page, whose K figures share one view); how a character is drawn
+// is humanoid.js's (or figure.js's sticks). Takes parsed motions (bvh.js); the page sets the mixers to their
+// clock's time (clock.js) and asks for a frame. Depends on three.js alone.
 import * as THREE from 'three';
 
 import { MotionError } from './bvh.js';
 import { StickFigure } from './figure.js';
 import { HumanoidFigure } from './humanoid.js';
 
-/** The characters' places on the stage, in viewport order; the page's rating groups carry the same names. */
+/** The paper's three places on the stage, in viewport order; a page's config may name 2-4 of its own. */
 export const POSITIONS = ['left', 'centre', 'right'];
 /** How a character can be drawn (the page config's `figure`): a humanoid body, or the ball-and-stick view. */
 export const FIGURES = ['humanoid', 'sticks'];
+/** A page config's `figure` ("humanoid" when absent), checked: a MotionError names any other. */
+export function configFigure(config) {
+  const figure = config.figure ?? FIGURES[0];
+  if (!FIGURES.includes(figure)) {
+    throw new MotionError(`#trial-config figure "${figure}": the player draws ${FIGURES.join(' or ')}`);
+  }
+  return figure;
+}
+
+/** How the characters share the canvas: a viewport each, side by side, or one at a time over all of it. */
+export const LAYOUTS = ['row', 'single'];
 
 const STAGE_STYLE = {
   background: 0xe4e4e2,
@@ -106,16 +118,25 @@ export class Character {
   }
 }
 
-/** The one WebGL canvas holding a viewport per motion side by side (three on a trial: left, centre, right). */
+/**
+ * The one WebGL canvas: a viewport per motion side by side (`layout: 'row'`, three on the paper's trial), or
+ * `layout: 'single'`, the character `show(k)` chose over the whole canvas (none until then).
+ */
 export class Stage {
-  constructor(canvas, motions, { figure = FIGURES[0] } = {}) {
+  constructor(canvas, motions, { figure = FIGURES[0], layout = LAYOUTS[0] } = {}) {
+    if (!LAYOUTS.includes(layout)) {
+      throw new RangeError(`layout "${layout}": the stage lays out ${LAYOUTS.join(' or ')}`);
+    }
+    if (motions.length === 0) throw new MotionError('the stage has no motion to show');
     this.canvas = canvas;
+    this.layout = layout;
+    this.shown = null; // the character drawn in the single layout
     this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
     this.renderer.setScissorTest(true);
     this.characters = motions.map((motion) => new Character(motion, { figure }));
     const boxes = this.characters.map((character) => character.measure());
     const sizes = boxes.map((box) => box.getSize(new THREE.Vector3()));
-    // A common scale for all three, so that no figure looks bigger or smaller than the others.
+    // A common scale for all, so that no figure looks bigger or smaller than the others.
     this.heightUnits = Math.max(...sizes.map((size) => size.y));
     this.widthUnits = Math.max(...sizes.map((size) => Math.max(size.x, size.z)));
     if (!(this.heightUnits > 0)) throw new MotionError('the motions have no height: every joint sits at one point');
@@ -130,23 +151,35 @@ export class Stage {
     this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
     this.renderer.setSize(cssW, cssH, false);
     const gutter = STAGE_STYLE.gutterCssPx;
-    const n = this.characters.length;
+    const n = this.layout === 'row' ? this.characters.length : 1;
     this.viewportW = (cssW - (n - 1) * gutter) / n;
     this.viewportH = cssH;
     for (const character of this.characters) character.frame(this.viewportW / cssH, this.heightUnits, this.widthUnits);
   }
 
-  setTime(timeS) {
-    for (const character of this.characters) character.setTime(timeS);
+  /** Every character at time t (seconds); `setTime(t, k)` only character k (slots that play on their own). */
+  setTime(timeS, k = null) {
+    if (k !== null) this.characters[k].setTime(timeS);
+    else for (const character of this.characters) character.setTime(timeS);
+  }
+
+  /** The single layout's character from the next frame on (null: the empty stage). */
+  show(k) {
+    if (this.layout !== 'single') throw new Error('show() is for the single layout; the row shows every character');
+    if (k !== null && !(Number.isInteger(k) && k >= 0 && k < this.characters.length)) {
+      throw new RangeError(`character ${k}: the stage has ${this.characters.length}`);
+    }
+    this.shown = k;
   }
 
   render() {
     const gutter = STAGE_STYLE.gutterCssPx;
     const full = this.renderer.getSize(SCRATCH_SIZE);
     this.renderer.setScissor(0, 0, full.x, full.y);
-    this.renderer.setClearColor(STAGE_STYLE.gutter);
+    this.renderer.setClearColor(this.layout === 'row' ? STAGE_STYLE.gutter : STAGE_STYLE.background);
     this.renderer.clear();
-    this.characters.forEach((character, k) => {
+    const drawn = this.layout === 'row' ? this.characters : this.shown === null ? [] : [this.characters[this.shown]];
+    drawn.forEach((character, k) => {
       const x = k * (this.viewportW + gutter);
       character.figure.update();
       this.renderer.setViewport(x, 0, this.viewportW, this.viewportH);
