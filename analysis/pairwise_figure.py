@@ -35,8 +35,8 @@ def _strength_panel(ax, ratings: Ratings, pq: PairwiseQuestion) -> list[str]:
     return list(table["condition"])
 
 
-def _matrix_panel(ax, ratings: Ratings, pq: PairwiseQuestion, order: list[str]) -> None:
-    index = [list(ratings.conditions).index(c) for c in order]
+def _matrix_panel(ax, pq: PairwiseQuestion, order: list[str]) -> None:
+    index = [list(pq.conditions).index(c) for c in order]
     rate = pq.win_rate[np.ix_(index, index)]
     image = ax.imshow(np.ma.masked_invalid(rate), cmap="RdBu", vmin=0, vmax=1)
     for (r, c), value in np.ndenumerate(rate):
@@ -51,7 +51,7 @@ def _matrix_panel(ax, ratings: Ratings, pq: PairwiseQuestion, order: list[str]) 
 
 def draw_pairwise_figure(ratings: Ratings, questions: dict[str, PairwiseQuestion]) -> plt.Figure:
     """One row per question: strengths (worth with bootstrap CI), then the win-rate matrix."""
-    k = len(ratings.conditions)
+    k = max(len(pq.conditions) for pq in questions.values())
     fig, axes = plt.subplots(
         len(questions),
         2,
@@ -61,6 +61,6 @@ def draw_pairwise_figure(ratings: Ratings, questions: dict[str, PairwiseQuestion
     )
     for (strength_ax, matrix_ax), pq in zip(axes, questions.values(), strict=True):
         order = _strength_panel(strength_ax, ratings, pq)
-        _matrix_panel(matrix_ax, ratings, pq, order)
+        _matrix_panel(matrix_ax, pq, order)
     fig.suptitle(f"n = {ratings.n_participants} participants", fontsize=8)
     return fig

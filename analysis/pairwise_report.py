@@ -30,16 +30,18 @@ SIGN_TEST = "two-sided sign test (binomial, ties dropped) per pair, Holm-correct
 
 def analyse_pairwise(ratings: Ratings, options: ReportOptions) -> tuple[float, dict[str, PairwiseQuestion]]:
     alpha = options.alpha if options.alpha is not None else DEFAULT_ALPHA[PAIRWISE]
-    conditions = list(ratings.conditions)
     out = {}
     for q in ratings.questions:
-        rows = ratings.data[ratings.data["question"] == q]
+        # each question over the conditions of the groups that ask it
+        rows = ratings.question_data(q)
+        conditions = list(ratings.conditions_of(q))
         table, model = strengths(
             rows, conditions=conditions, alpha=alpha, n_bootstrap=options.n_bootstrap, seed=options.seed
         )
         table["reference"] = table["condition"].isin(ratings.references)
         out[q] = PairwiseQuestion(
             question=q,
+            conditions=tuple(conditions),
             pairs=pairwise_preference(rows, conditions=conditions, alpha=alpha),
             strengths=table,
             model=model,

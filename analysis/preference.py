@@ -112,6 +112,7 @@ def win_rate_matrix(long: pd.DataFrame, *, conditions: list[str]) -> np.ndarray:
 @dataclass(frozen=True)
 class PairwiseQuestion:
     question: str
+    conditions: tuple[str, ...]  # those the groups asking it showed, in analysis order (win_rate's)
     pairs: pd.DataFrame  # per pair: counts, rates with Wilson CIs, mean preference, sign test, Holm
     strengths: pd.DataFrame  # per condition: log-strength and worth with bootstrap CIs, reference
     model: dict  # Bradley-Terry / Davidson summary

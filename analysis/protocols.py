@@ -18,9 +18,16 @@ DICTIONARY_SUFFIX = ".dictionary.json"
 DICTIONARY_VERSION = 1
 # the column that names the condition shown on the other side in a pairwise row (empty elsewhere)
 OTHER_CONDITION = "other_condition"
-SIDE_BY_SIDE_POSITIONS = ("left", "centre", "right")
+# a side-by-side page of 2, 3 or 4 figures, screen order (the study writes these, docs/export.md)
+SIDE_BY_SIDE_LAYOUTS = {
+    2: ("left", "right"),
+    3: ("left", "centre", "right"),
+    4: ("left", "centre-left", "centre-right", "right"),
+}
+SIDE_BY_SIDE_POSITIONS = ("left", "centre-left", "centre", "centre-right", "right")
 PAIRWISE_POSITIONS = ("left", "right")
 _SLOT = re.compile(r"slot([1-9][0-9]*)")
+MAX_SLOTS = 13  # the study's most slots on a slider page: 12 conditions and a HEMVIP check slot
 # GENEA's alpha for slider studies; the conventional .05 elsewhere
 DEFAULT_ALPHA = {SIDE_BY_SIDE: 0.05, SLIDERS: 0.01, PAIRWISE: 0.05}
 
@@ -61,12 +68,23 @@ class Question:
 
 
 @dataclass(frozen=True)
+class Group:
+    """A participant group of the study (the dictionary's `groups`; GENEA asked human-likeness and
+    appropriateness of different participants): the conditions it showed and the questions it asked."""
+
+    id: str
+    conditions: tuple[str, ...]
+    questions: tuple[str, ...]
+
+
+@dataclass(frozen=True)
 class Design:
     """What the analysis knows about the study beyond the export's rows.
 
     conditions: the study's conditions in analysis order, or None to take them from the data (sliders,
     pairwise) or the paper's three (side-by-side). questions: empty to take them from the data.
     reference_conditions: hidden references (e.g. natural motion), analysed but not ranked.
+    groups: the participant groups; a question asked by groups is analysed over their conditions only.
     source: where it came from (a dictionary file, --protocol, or the default).
     """
 
@@ -75,6 +93,7 @@ class Design:
     conditions: tuple[str, ...] | None = None
     questions: tuple[Question, ...] = ()
     reference_conditions: tuple[str, ...] = ()
+    groups: tuple[Group, ...] = ()
     source: str = "default (side-by-side, no data dictionary)"
 
     def __post_init__(self) -> None:
@@ -91,6 +110,17 @@ class Design:
                     f"reference_conditions {', '.join(unknown)} are not among the conditions "
                     f"{', '.join(self.conditions)}"
                 )
+
+    def question_conditions(self, question: str) -> tuple[str, ...] | None:
+        """The conditions shown by the groups that ask `question` (in the groups' order), or None when no
+        group asks it: then every condition of the study."""
+        asking = [g for g in self.groups if question in g.questions]
+        if not asking:
+            return None
+        return tuple(dict.fromkeys(c for g in asking for c in g.conditions))
+
+    def groups_asking(self, question: str) -> tuple[str, ...]:
+        return tuple(g.id for g in self.groups if question in g.questions)
 
     def question_text(self, question: str, language: str = "en") -> str:
         for q in self.questions:
@@ -112,6 +142,14 @@ def positions_valid(protocol: str, positions: list[str]) -> list[bool]:
         return [_SLOT.fullmatch(p) is not None for p in positions]
     allowed = PAIRWISE_POSITIONS if protocol == PAIRWISE else SIDE_BY_SIDE_POSITIONS
     return [p in allowed for p in positions]
+
+
+def position_order_sql(column: str = "position") -> str:
+    """An SQL expression ordering positions as the export does: left ... right, then slot1, slot2, ...
+    (slot2 before slot10)."""
+    order = (*SIDE_BY_SIDE_POSITIONS, *(f"slot{k}" for k in range(1, MAX_SLOTS + 1)))
+    cases = " ".join(f"WHEN '{p}' THEN {i}" for i, p in enumerate(order))
+    return f"CASE {column} {cases} ELSE {len(order)} END"
 
 
 def positions_text(protocol: str) -> str:
@@ -175,6 +213,7 @@ def design_from_dict(values: object, *, source: str) -> Design:
     references = values.get("reference_conditions", [])
     if not isinstance(references, list) or not all(isinstance(c, str) for c in references):
         raise DictionaryError(f"{source}: 'reference_conditions' must be a list of names, got {references}")
+    groups = _groups(values.get("groups", []), conditions, ids, source)
     try:
         return Design(
             protocol=protocol,
@@ -182,10 +221,42 @@ def design_from_dict(values: object, *, source: str) -> Design:
             conditions=tuple(conditions),
             questions=tuple(questions),
             reference_conditions=tuple(references),
+            groups=groups,
             source=source,
         )
     except DictionaryError as exc:
         raise DictionaryError(f"{source}: {exc}") from None
+
+
+def _groups(values: object, conditions: list[str], question_ids: list[str], source: str) -> tuple[Group, ...]:
+    """The dictionary's `groups` (optional): each an id, conditions among the study's, question ids among
+    its questions (other keys, e.g. the study's `audio`, ignored)."""
+    if not isinstance(values, list):
+        raise DictionaryError(f"{source}: 'groups' is {json.dumps(values)}, not a list")
+    groups = []
+    for i, g in enumerate(values):
+        where = f"{source}: groups[{i}]"
+        if not isinstance(g, dict):
+            raise DictionaryError(f"{where} is {json.dumps(g)}, not an object")
+        group_id = _need(g, "id", str, where)
+        names = {}
+        for key, known in (("conditions", conditions), ("questions", question_ids)):
+            listed = _need(g, key, list, where)
+            if not listed or not all(isinstance(n, str) for n in listed):
+                raise DictionaryError(
+                    f"{where}.{key} must be a non-empty list of names, got {json.dumps(listed)}"
+                )
+            unknown = [n for n in listed if n not in known]
+            if unknown:
+                raise DictionaryError(
+                    f"{where}.{key}: {', '.join(unknown)} not among the study's {key} ({', '.join(known)})"
+                )
+            names[key] = tuple(listed)
+        groups.append(Group(id=group_id, **names))
+    ids = [g.id for g in groups]
+    if len(set(ids)) != len(ids):
+        raise DictionaryError(f"{source}: groups name an id twice ({', '.join(ids)})")
+    return tuple(groups)
 
 
 def read_dictionary(path: Path) -> Design:
@@ -199,6 +270,9 @@ def read_dictionary(path: Path) -> Design:
 
 def dictionary_dict(design: Design) -> dict:
     """The JSON form of a design, as the export (and analysis.simulate) writes it beside the CSV."""
+    groups = [
+        {"id": g.id, "conditions": list(g.conditions), "questions": list(g.questions)} for g in design.groups
+    ]
     return {
         "version": DICTIONARY_VERSION,
         "protocol": design.protocol,
@@ -210,4 +284,4 @@ def dictionary_dict(design: Design) -> dict:
         "conditions": list(design.conditions or ()),
         "questions": [{"id": q.id, "text": dict(q.text)} for q in design.questions],
         "reference_conditions": list(design.reference_conditions),
-    }
+    } | ({"groups": groups} if groups else {})

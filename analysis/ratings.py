@@ -21,6 +21,7 @@ from analysis.protocols import (
     Design,
     Scale,
     dictionary_path,
+    position_order_sql,
     positions_text,
     positions_valid,
     read_dictionary,
@@ -73,6 +74,22 @@ class Ratings:
         """The hidden reference conditions present in the data (analysed, not ranked)."""
         return tuple(c for c in self.conditions if c in self.design.reference_conditions)
 
+    def conditions_of(self, question: str) -> tuple[str, ...]:
+        """The conditions rated on `question`, in analysis order: those of the groups that ask it (a study
+        of several groups, each with its own conditions and question), else all of them."""
+        shown = self.design.question_conditions(question)
+        return self.conditions if shown is None else tuple(c for c in self.conditions if c in shown)
+
+    def question_data(self, question: str) -> pd.DataFrame:
+        """The rows of one question, `condition` (and `other_condition`) categorical over exactly
+        conditions_of(question), so that its codes index that tuple."""
+        rows = self.data[self.data["question"] == question].copy()
+        shown = list(self.conditions_of(question))
+        for name in ("condition", OTHER_CONDITION):
+            if name in rows:
+                rows[name] = rows[name].cat.set_categories(shown, ordered=True)
+        return rows
+
 
 def read_ratings(
     path: str | Path, *, conditions: tuple[str, ...] | None = None, design: Design | None = None
@@ -117,10 +134,7 @@ def read_ratings_db(
         scheme = url.split("://", 1)[0]
         raise RatingsError(f"cannot open a {scheme}:// database: {exc.__class__.__name__}: {exc}") from None
     # the study's export sorts the same way, so "row N" here is line N + 1 of its CSV
-    query = (
-        f"SELECT * FROM {view} ORDER BY participant_id, trial_index,"
-        " CASE position WHEN 'left' THEN 0 WHEN 'centre' THEN 1 ELSE 2 END, question"
-    )
+    query = f"SELECT * FROM {view} ORDER BY participant_id, trial_index, {position_order_sql()}, question"
     try:
         with engine.connect() as conn:
             raw = pd.read_sql(text(query), conn)
@@ -229,6 +243,8 @@ def validate_ratings(
     if design.questions:
         ids = tuple(q.id for q in design.questions)
         check_allowed(cols["question"], ids, "question", locate, f" (the questions of {design.source})")
+    if design.groups:
+        _check_group_conditions(cols["question"], cols["condition"], design, locate, "condition")
 
     data = pd.DataFrame(
         {
@@ -248,6 +264,8 @@ def validate_ratings(
         check_allowed(other, allowed, OTHER_CONDITION, locate, hint)
         same = other.texts[other.codes] == cols["condition"].texts[cols["condition"].codes]
         fail_rows(same, locate, f"{OTHER_CONDITION} is the row's own condition:", other)
+        if design.groups:
+            _check_group_conditions(cols["question"], other, design, locate, OTHER_CONDITION)
         data[OTHER_CONDITION] = other.categorical(ordered_as=list(allowed))
     elif OTHER_CONDITION in raw.columns:
         other = Column(raw[OTHER_CONDITION])
@@ -323,6 +341,28 @@ def validate_ratings(
         n_rows_excluded=n_rows_excluded,
         design=design,
     )
+
+
+def _check_group_conditions(
+    question: Column, condition: Column, design: Design, locate: Locator, name: str
+) -> None:
+    """Every row's condition is one of those shown by the groups that ask its question."""
+    ok = np.ones((len(question.texts), len(condition.texts)), dtype=bool)
+    for i, q in enumerate(question.texts):
+        shown = design.question_conditions(str(q))
+        if shown is not None:
+            ok[i] = [str(c) in shown for c in condition.texts]
+    bad = ~ok[question.codes, condition.codes]
+    where = np.flatnonzero(bad)
+    if len(where):
+        first = int(where[0])
+        q = question.text_at(first)
+        more = f"; {len(where)} of {len(bad)} rows are like this" if len(where) > 1 else ""
+        raise RatingsError(
+            f"{locate(first)}: {name} {condition.text_at(first)!r} on question {q!r}, which group(s) "
+            f"{', '.join(design.groups_asking(q))} ask with the conditions "
+            f"{', '.join(design.question_conditions(q))} only ({design.source}){more}"
+        )
 
 
 def _check_complete(kept: pd.DataFrame, present: list[str], source: str) -> None:

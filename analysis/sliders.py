@@ -32,11 +32,14 @@ def median_ci(sorted_values: np.ndarray, alpha: float) -> tuple[float, float]:
     return float(sorted_values[n - k - 1]), float(sorted_values[k - 1])
 
 
-def condition_summary(long: pd.DataFrame, *, conditions: list[str], alpha: float) -> pd.DataFrame:
-    """Per condition over all its ratings: n, median and its CI, mean and its t CI half-width, sd.
+def condition_summary(
+    long: pd.DataFrame, *, conditions: list[str], alpha: float, question: str = ""
+) -> pd.DataFrame:
+    """Per condition over all its ratings of one question: n, median and its CI, mean and its t CI
+    half-width, sd. `long`'s condition codes index `conditions`.
 
     Returns columns condition, n, median, median_ci_low, median_ci_high, mean, mean_ci_half, sd, in the
-    order of `conditions`; a condition without ratings is an error.
+    order of `conditions`; a condition without ratings is an error (naming `question`).
     """
     codes = long["condition"].cat.codes.to_numpy()
     y = long["rating"].to_numpy(dtype=float)
@@ -45,7 +48,8 @@ def condition_summary(long: pd.DataFrame, *, conditions: list[str], alpha: float
         values = np.sort(y[codes == i])
         n = len(values)
         if n == 0:
-            raise StatsError(f"condition {condition} has no ratings")
+            on = f" on question {question}" if question else ""
+            raise StatsError(f"condition {condition} has no ratings{on}")
         low, high = median_ci(values, alpha)
         sd = float(values.std(ddof=1)) if n > 1 else float("nan")
         half = float(sps.t.ppf(1 - alpha / 2, n - 1) * sd / np.sqrt(n)) if n > 1 else float("nan")
@@ -132,6 +136,7 @@ class SliderQuestion:
     """One question's tables; rm is (anova, pairwise t) or the reason it was not computed."""
 
     question: str
+    conditions: tuple[str, ...]  # those the groups asking it showed, in analysis order
     summary: pd.DataFrame  # per condition: n, median and CI, mean and CI half-width, sd, reference
     wilcoxon: pd.DataFrame  # per pair: n_pairs, n_nonzero, W, z, r, p, p_holm, significant, higher
     ranking: list[str]

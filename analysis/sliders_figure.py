@@ -14,8 +14,9 @@ from analysis.sliders import SliderQuestion
 
 
 def figure_order(ratings: Ratings, sq: SliderQuestion) -> list[str]:
-    """References first (in their order), then the systems by median, highest first."""
-    return [*ratings.references, *sq.ranking]
+    """References first (in their order), then the systems by median, highest first: the question's
+    conditions only."""
+    return [*(c for c in ratings.references if c in sq.conditions), *sq.ranking]
 
 
 def significance_matrix(sq: SliderQuestion, order: list[str]) -> np.ndarray:
@@ -33,7 +34,7 @@ def significance_matrix(sq: SliderQuestion, order: list[str]) -> np.ndarray:
 
 
 def _box_panel(ax, ratings: Ratings, sq: SliderQuestion, order: list[str], alpha: float) -> None:
-    rows = ratings.data[ratings.data["question"] == sq.question]
+    rows = ratings.question_data(sq.question)
     summary = sq.summary.set_index("condition").loc[order]
     values = [rows.loc[rows["condition"] == c, "rating"].to_numpy() for c in order]
     intervals = [
@@ -82,7 +83,7 @@ def draw_sliders_figure(
     ratings: Ratings, questions: dict[str, SliderQuestion], *, alpha: float
 ) -> plt.Figure:
     """One row per question: box plots sorted by median (references first), then the significance matrix."""
-    k = len(ratings.conditions)
+    k = max(len(sq.conditions) for sq in questions.values())
     fig, axes = plt.subplots(
         len(questions),
         2,

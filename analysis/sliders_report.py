@@ -34,17 +34,19 @@ WILCOXON = "two-sided Wilcoxon signed-rank tests on the ratings given on the sam
 
 
 def analyse_sliders(ratings: Ratings, options: ReportOptions) -> tuple[float, dict[str, SliderQuestion]]:
-    """alpha and every question's tables (questions in order of appearance)."""
+    """alpha and every question's tables (questions in order of appearance), each over the conditions of
+    the groups that ask it."""
     alpha = options.alpha if options.alpha is not None else DEFAULT_ALPHA[SLIDERS]
-    conditions = list(ratings.conditions)
     out = {}
     for q in ratings.questions:
-        rows = ratings.data[ratings.data["question"] == q]
-        summary = condition_summary(rows, conditions=conditions, alpha=alpha)
+        rows = ratings.question_data(q)
+        conditions = list(ratings.conditions_of(q))
+        summary = condition_summary(rows, conditions=conditions, alpha=alpha, question=q)
         summary["reference"] = summary["condition"].isin(ratings.references)
         engine = options.engine
         out[q] = SliderQuestion(
             question=q,
+            conditions=tuple(conditions),
             summary=summary,
             wilcoxon=pairwise_wilcoxon(rows, conditions=conditions, alpha=alpha),
             ranking=ranking(summary, ratings.references),

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.protocols import DEFAULT_SCALES, SIDE_BY_SIDE, Design, Question
-from analysis.protocols import SIDE_BY_SIDE_POSITIONS as POSITIONS
+from analysis.protocols import SIDE_BY_SIDE_LAYOUTS as LAYOUTS
 from analysis.simulation.common import (
     SimulationError,
     check_start,
@@ -60,10 +60,10 @@ class SimulationConfig:
             raise SimulationError(
                 f"need at least 1 participant and 1 trial, got {self.n_participants} and {self.n_trials}"
             )
-        if not 2 <= len(self.conditions) <= len(POSITIONS):
+        if len(self.conditions) not in LAYOUTS:
             raise SimulationError(
-                f"a trial shows its conditions side by side in {len(POSITIONS)} positions, so 2 to "
-                f"{len(POSITIONS)} conditions can be simulated, got {len(self.conditions)}"
+                f"a trial shows its conditions side by side in {min(LAYOUTS)} to {max(LAYOUTS)} positions, "
+                f"so {min(LAYOUTS)} to {max(LAYOUTS)} conditions can be simulated, got {len(self.conditions)}"
             )
         if len(set(self.conditions)) != len(self.conditions):
             raise SimulationError(f"conditions {self.conditions} name a condition twice")
@@ -118,14 +118,15 @@ def simulate_study(config: SimulationConfig) -> pd.DataFrame:
     """One row per answer, the export's columns in order, values as the CSV export writes them.
 
     Trial t of participant p shows utterance (t + p) mod n_trials; condition c sits at position
-    (c + t + p) mod n_conditions of left, centre, right (left, right with 2 conditions). Trials are in a
+    (c + t + p) mod n_conditions of left, centre, right (left, right with 2 conditions; left,
+    centre-left, centre-right, right with 4), as the study writes them. Trials are in a
     per-participant shuffled order. excluded is the text "true" / "false" as in the CSV.
     """
     rng = np.random.default_rng(config.seed)
     n_p, n_t, k = config.n_participants, config.n_trials, len(config.conditions)
     questions = config.questions
     n_q = len(questions)
-    positions = POSITIONS if k == 3 else (POSITIONS[0], POSITIONS[-1])[:k]
+    positions = LAYOUTS[k]
     effects = np.array([shifts for _, shifts in config.effects])  # (Q, k)
 
     participant = rng.normal(0, config.participant_sd, (n_p, 1, 1, 1))
