@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.report import write_report
+
 # The generator is imported inside the functions that need it: a worker subprocess imports only the library
 # it times, so that the peak memory it reports is that library's alone.
 
@@ -239,8 +241,7 @@ def main(argv: list[str] | None = None) -> int:
         "results": results,
         "agreement_with_ours": agreement,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=2) + "\n")
+    write_report(args.out, report)
     print(f"wrote {args.out}")
     return 0
 

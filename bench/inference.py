@@ -1,11 +1,18 @@
 """Inference cost of `generate`: seconds of compute per second of audio, paper preset, untrained weights.
 
-    python -m bench.inference [--seconds 60] [--long-minutes 10] [--device cpu]
-                              [--out bench/out/inference.json]
+    python -m bench.inference [--seconds 60] [--long-minutes 10] [--device cpu] [--preset paper]
+                              [--counterpart] [--out bench/out/inference.json]
 
 Each measurement runs in a fresh child process (interpreter start and imports excluded from the timing) on
 synthetic demo-corpus speech: features + network + decoding/post-processing + BVH writing, timed separately
-and in total; the child's peak resident memory (ru_maxrss) is reported beside it.
+and in total. Beside it the child's resident memory: after imports, the speech and a warm-up
+(`rss_before_mb`), the peak (ru_maxrss) reached by the features and by the network, and the peak over the
+whole run (`peak_rss_mb`), so each stage's share of the peak shows, and `added_peak_mb`, the peak less the
+memory held before: what inference adds to the process it runs in. Beside the runs, what a fresh interpreter
+holds after each import the child needs (`import_baseline`). The speech is synthesised in pieces of at most
+SPEECH_PIECE_S (the synthesiser's own buffers for 10 minutes in one go would be the peak otherwise).
+`--counterpart` adds a row for the same network with the other recurrent layer (torch's nn.LSTM for the
+paper's ReLU LSTM; bench/train.py's `counterpart`) on the short audio.
 """
 
 from __future__ import annotations
@@ -17,76 +24,166 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
+from bench.train import counterpart, describe
 from generator import audio as audio_mod
 from generator.bvh import write_bvh
 from generator.checkpoint import load_checkpoint, untrained_checkpoint
 from generator.democorpus import DemoConfig, demo_skeleton, synthesize
 from generator.infer import POSTPROCESS, generate_motion, predict
-from generator.presets import get_preset
+from generator.presets import PRESETS, get_preset
 
 TARGET_S_PER_S = 0.02  # issue 3: inference <= 0.02 s of compute per second of audio on the 2-core machine
+SPEECH_PIECE_S = 30.0
 
 
-def _measure(seconds: float, device: str, postprocess: str, repeats: int) -> dict[str, float]:
-    preset = get_preset("paper")
+def _rss_mb() -> float:
+    """This process's resident memory now (Linux /proc), MB."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+def _peak_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _speech(seconds: float, cfg: DemoConfig) -> np.ndarray:
+    """Demo-corpus speech of `seconds`, synthesised SPEECH_PIECE_S at a time and joined: (n,) at cfg.sr."""
+    rng = np.random.default_rng(0)
+    pieces, left = [], seconds
+    while left > 1e-9:
+        piece = min(SPEECH_PIECE_S, left)
+        if left - piece < 2.0:  # the synthesiser's shortest utterance is 1.5 s: no tiny last piece
+            piece = left
+        pieces.append(synthesize(round(piece, 6), cfg=cfg, rng=rng)[0])
+        left -= piece
+    return np.concatenate(pieces)
+
+
+def _measure(
+    seconds: float, device: str, postprocess: str, repeats: int, preset_name: str, other_layer: bool
+) -> dict[str, Any]:
+    preset = get_preset(preset_name)
+    if other_layer:
+        preset = replace(preset, name=f"{preset.name} (counterpart)", model=counterpart(preset.model))
     skeleton = demo_skeleton()
     cfg = DemoConfig()
-    speech, _ = synthesize(seconds, cfg=cfg, rng=np.random.default_rng(0))  # (n,) at 16 kHz
+    speech = _speech(seconds, cfg)  # (n,) at 16 kHz
     with tempfile.TemporaryDirectory() as tmp:
         ckpt = Path(tmp) / "untrained.pt"
         state = untrained_checkpoint(preset, skeleton, seed=0)
         # z-score the input as a trained model would (raw MFCCs of ~-300 saturate the untrained gates)
-        features = audio_mod.mfcc(speech, preset.features)
+        features = audio_mod.mfcc(speech[: int(SPEECH_PIECE_S * cfg.sr)], preset.features)
         state["normaliser"]["input_mean"] = torch.as_tensor(features.mean(axis=0))
         state["normaliser"]["input_std"] = torch.as_tensor(features.std(axis=0))
         torch.save(state, ckpt)
         gen = load_checkpoint(ckpt, device=device)
         generate_motion(
             gen, speech[: 16000 * 2], sr=cfg.sr, postprocess=postprocess
-        )  # warm-up (librosa, MKL)
+        )  # warm-up (librosa, MKL, TorchScript's profiling runs)
+        del features
+        rss_before = _rss_mb()
         stages: dict[str, list[float]] = {
             "features": [],
             "network": [],
             "generate_total": [],
             "write_bvh": [],
+            "cpu_total": [],
         }
+        peaks: list[float] = []  # ru_maxrss after features, after the network (first repeat)
         for _ in range(repeats):
             t0 = time.perf_counter()
             features = audio_mod.mfcc(speech, preset.features)
             t1 = time.perf_counter()
+            peaks.append(_peak_mb())
             predict(gen, features)
-            t2 = time.perf_counter()
+            peaks.append(_peak_mb())
+            t2, cpu = time.perf_counter(), time.process_time()
             motion = generate_motion(gen, speech, sr=cfg.sr, postprocess=postprocess)
             t3 = time.perf_counter()
             write_bvh(motion, Path(tmp) / "out.bvh")
             t4 = time.perf_counter()
+            stages["cpu_total"].append(time.process_time() - cpu)
             stages["features"].append(t1 - t0)
             stages["network"].append(t2 - t1)
             stages["generate_total"].append(t3 - t2)
             stages["write_bvh"].append(t4 - t3)
+            n_frames = motion.n_frames
+            del features, motion  # a repeat's arrays must not add to the next one's peak
     best = {k: min(v) for k, v in stages.items()}
     total = best["generate_total"] + best["write_bvh"]
     return {
+        "preset": preset.name,
+        "recurrent_layer": describe(preset.model),
         "audio_s": seconds,
-        "frames": motion.n_frames,
+        "frames": n_frames,
         "postprocess": postprocess,
         "device": device,
         "torch_threads": torch.get_num_threads(),
         **{f"{k}_s": v for k, v in best.items()},
         "total_s": total,
         "s_per_audio_s": total / seconds,
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        # this process's CPU time for the same work: steadier than wall time on a shared machine
+        "cpu_s_per_audio_s": best["cpu_total"] / seconds,
+        "rss_before_mb": rss_before,
+        # ru_maxrss only grows: how far each stage had taken it, then the post-processing and BVH writing
+        "peak_rss_after_features_mb": peaks[0],
+        "peak_rss_after_network_mb": peaks[1],
+        "peak_rss_mb": _peak_mb(),
+        # what inference adds to the process it runs in: the peak over the run less the memory held before
+        "added_peak_mb": _peak_mb() - rss_before,
     }
 
 
-def _child(seconds: float, device: str, postprocess: str, repeats: int) -> dict[str, float]:
+# What the process holds before any audio, import by import: (label, statement), each stage adding to the last
+IMPORT_STAGES = (
+    ("python", "pass"),
+    ("numpy, scipy.signal", "import numpy, scipy.signal"),
+    ("torch", "import torch"),
+    ("librosa (its submodules load on first use)", "import librosa, librosa.feature"),
+    ("generator (infer, checkpoint)", "import generator.infer, generator.checkpoint"),
+    (
+        "librosa's first MFCC (numba compiles its kernels)",
+        "import numpy as np, generator.audio as a; a.mfcc(np.zeros(16000, np.float32), a.FeatureConfig())",
+    ),
+    (
+        "the paper network, first prediction (TorchScript compiles the loops)",
+        "from generator.model import GestureNet; from generator.presets import get_preset\n"
+        "p = get_preset('paper'); torch.set_num_threads(1)\n"
+        "net = GestureNet(p.model, n_mfcc=26, context=p.features.context, n_out=153).eval()\n"
+        "with torch.inference_mode(): net(torch.zeros(1, 200, 26))",
+    ),
+)
+
+
+def _import_baseline() -> list[dict[str, Any]]:
+    """Resident memory of a fresh interpreter after each of IMPORT_STAGES, in one child process."""
+    program = "\n".join(
+        ["import json, resource", "def rss():", "    with open('/proc/self/statm') as f:",
+         "        return int(f.read().split()[1]) * resource.getpagesize() / 2**20", "rows = []"]
+        + [f"{stmt}\nrows.append([{label!r}, rss()])" for label, stmt in IMPORT_STAGES]
+        + ["print(json.dumps(rows))"]
+    )  # fmt: skip
+    done = subprocess.run([sys.executable, "-c", program], check=True, capture_output=True, text=True)
+    rows = json.loads(done.stdout.strip().splitlines()[-1])
+    return [
+        {"stage": label, "rss_mb": mb, "added_mb": mb - (rows[i - 1][1] if i else 0.0)}
+        for i, (label, mb) in enumerate(rows)
+    ]
+
+
+def _child(
+    seconds: float, device: str, postprocess: str, repeats: int, preset: str, other_layer: bool = False
+) -> dict[str, Any]:
     cmd = [sys.executable, "-m", "bench.inference", "--child", str(seconds), "--device", device]
-    cmd += ["--postprocess", postprocess, "--repeats", str(repeats)]
+    cmd += ["--postprocess", postprocess, "--repeats", str(repeats), "--preset", preset]
+    cmd += ["--child-counterpart"] if other_layer else []
     done = subprocess.run(cmd, check=True, capture_output=True, text=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -98,32 +195,49 @@ def main() -> int:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--postprocess", default="paper", choices=POSTPROCESS)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--preset", default="paper", choices=sorted(PRESETS))
     parser.add_argument("--out", type=Path, default=Path("bench/out/inference.json"))
+    parser.add_argument("--counterpart", action="store_true", help="add the other recurrent layer's row")
     parser.add_argument("--child", type=float, help=argparse.SUPPRESS)
+    parser.add_argument("--child-counterpart", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child is not None:
-        print(json.dumps(_measure(args.child, args.device, args.postprocess, args.repeats)))
+        row = _measure(
+            args.child, args.device, args.postprocess, args.repeats, args.preset, args.child_counterpart
+        )
+        print(json.dumps(row))
         return 0
-    rows = [_child(args.seconds, args.device, args.postprocess, args.repeats)]
+    imports = _import_baseline()
+    rows = [_child(args.seconds, args.device, args.postprocess, args.repeats, args.preset)]
     if args.long_minutes > 0:
-        rows.append(_child(60 * args.long_minutes, args.device, args.postprocess, 1))
+        rows.append(_child(60 * args.long_minutes, args.device, args.postprocess, args.repeats, args.preset))
+    if args.counterpart:
+        rows.append(_child(args.seconds, args.device, args.postprocess, args.repeats, args.preset, True))
+    print(f"preset {args.preset} on {args.device}")
     print(
         f"{'audio':>8} {'features':>9} {'network':>8} {'generate':>9} {'bvh':>6} {'total':>7} {'s/s':>7}"
-        f" {'peak MB':>8}"
+        f" {'CPU s/s':>8} {'MB before':>10} {'peak MB':>8} {'added MB':>9}  recurrent layer"
     )
     for r in rows:
         print(
             f"{r['audio_s']:7.0f}s {r['features_s']:8.3f}s {r['network_s']:7.3f}s "
-            f"{r['generate_total_s']:8.3f}s "
-            f"{r['write_bvh_s']:5.2f}s {r['total_s']:6.2f}s {r['s_per_audio_s']:7.4f} {r['peak_rss_mb']:8.0f}"
+            f"{r['generate_total_s']:8.3f}s {r['write_bvh_s']:5.2f}s {r['total_s']:6.2f}s "
+            f"{r['s_per_audio_s']:7.4f} {r['cpu_s_per_audio_s']:8.4f} {r['rss_before_mb']:10.0f} "
+            f"{r['peak_rss_mb']:8.0f} {r['added_peak_mb']:9.0f}  {r['recurrent_layer']}"
         )
+    print(
+        "MB before: after imports, checkpoint, speech and a warm-up; added MB: the run's peak less that. "
+        "A fresh interpreter holds, import by import: "
+        + ", ".join(f"{i['stage']} +{i['added_mb']:.0f}" for i in imports)
+        + f" = {imports[-1]['rss_mb']:.0f} MB"
+    )
     verdict = "meets" if rows[0]["s_per_audio_s"] <= TARGET_S_PER_S else "misses"
     print(
         f"{args.seconds:g} s of audio: {rows[0]['s_per_audio_s']:.4f} s per second, {verdict} the target "
         f"{TARGET_S_PER_S} (generate = features + network + decoding + {args.postprocess} post-processing)"
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(rows, indent=2) + "\n")
+    args.out.write_text(json.dumps({"runs": rows, "import_baseline": imports}, indent=2) + "\n")
     return 0
 
 

@@ -5,20 +5,18 @@ nothing was lost.
 `python -m bench.load [--participants 200] [--db sqlite,postgres] [--think-scale 1] [--out FILE.json]`
 
 Each participant is a thread with its own cookie jar that walks the whole flow as a browser would (entry with
-PROLIFIC_PID, consent, the sound check by counting the beeps in its WAV, 15 trials with their media, playback
-events and answers, the attention checks, the end page) with think times, retries with backoff on connection
-errors and 5xx, duplicate and double-clicked submissions, reloads, a second tab, and abandoned sessions. The
-run is bounded by --participants and --max-duration-s. Exit status 0 when the database verification passes
-and the latency target is met, 1 when the verification fails, 2 when only the latency target is missed.
+PROLIFIC_PID, consent, the sound check's spoken number recognised in its WAV, 15 trials and the in-trial
+checks with their media, each clip played for its real length before the answers, the page check, the end
+page's completion code) with think times, retries with backoff on connection errors and 5xx, duplicate and
+double-clicked submissions, reloads, a second tab, and abandoned sessions. The run is bounded by
+--participants and --max-duration-s. Exit status 0 when the database verification passes and the latency
+target is met, 1 when the verification fails, 2 when only the latency target is missed.
 """
 
 from __future__ import annotations
 
 import argparse
 import concurrent.futures
-import json
-import os
-import platform
 import secrets
 import sys
 import tempfile
@@ -30,9 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from bench.load_check import latency_table, server_errors, server_samples, verify
-from bench.load_config import DATABASES, LoadConfig
+from bench.load_config import LoadConfig
+from bench.load_hearing import Hearing
 from bench.load_participant import Outcome, Recorder, SimParticipant
-from bench.server import Launch, database, start_server
+from bench.report import machine, machine_line, write_report
+from bench.server import DATABASES, Launch, database, database_list, start_server
 from study.db import make_engine
 from study.definition import DEFAULT_DEFINITION, StudyDefinition, load_definition
 from study.testing import write_stimulus_folder
@@ -45,7 +45,7 @@ SUBMIT_ROUTE = "POST /p/trial/<i>"
 
 
 def run_participants(
-    base_url: str, config: LoadConfig, definition: StudyDefinition
+    base_url: str, config: LoadConfig, definition: StudyDefinition, hearing: Hearing
 ) -> tuple[list[Outcome], Recorder, float]:
     recorder = Recorder()
     t0 = time.monotonic()
@@ -53,7 +53,7 @@ def run_participants(
     rng = np.random.default_rng(config.seed)
     delays = rng.uniform(0, config.ramp_s, size=config.participants)
     sims = [
-        SimParticipant(i, base_url, config, definition, recorder, deadline)
+        SimParticipant(i, base_url, config, definition, hearing, recorder, deadline)
         for i in range(config.participants)
     ]
     with concurrent.futures.ThreadPoolExecutor(
@@ -66,6 +66,7 @@ def run_participants(
 def run_database(kind: str, config: LoadConfig, stimuli_dir: Path, workdir: Path) -> dict:
     """Serve, load, stop, verify: the result for one database."""
     definition, _ = load_definition(DEFAULT_DEFINITION)
+    hearing = Hearing.of_folder(stimuli_dir, definition)
     with database(kind, workdir, pg_admin_url=config.pg_admin_url) as url:
         server = start_server(
             Launch(
@@ -75,10 +76,11 @@ def run_database(kind: str, config: LoadConfig, stimuli_dir: Path, workdir: Path
                 secret_key=secrets.token_hex(32),
                 workers=config.workers,
                 threads=config.threads,
+                extra_env=(("STUDY_COMPLETION_CODE", config.completion_code),),
             )
         )
         try:
-            outcomes, recorder, wall_s = run_participants(server.url, config, definition)
+            outcomes, recorder, wall_s = run_participants(server.url, config, definition, hearing)
         finally:
             server.stop()
         engine = make_engine(url)
@@ -141,7 +143,9 @@ def print_result(result: dict) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--participants", type=int, default=LoadConfig.participants)
-    parser.add_argument("--db", default=",".join(DATABASES), help="comma-separated: sqlite, postgres")
+    parser.add_argument(
+        "--db", type=database_list, default=",".join(DATABASES), help="comma-separated: sqlite, postgres"
+    )
     parser.add_argument("--workers", type=int, default=LoadConfig.workers)
     parser.add_argument("--threads", type=int, default=LoadConfig.threads)
     parser.add_argument("--think-scale", type=float, default=LoadConfig.think_scale,
@@ -153,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     config = LoadConfig(
         participants=args.participants,
-        databases=tuple(d.strip() for d in args.db.split(",") if d.strip()),
+        databases=args.db,
         workers=args.workers,
         threads=args.threads,
         think_scale=args.think_scale,
@@ -163,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"load: {config.participants} participants on {', '.join(config.databases)}; gunicorn "
           f"{config.workers} workers x {config.threads} threads; think scale {config.think_scale}; "
-          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")  # fmt: skip
+          f"{machine_line()}")  # fmt: skip
     results = []
     with tempfile.TemporaryDirectory(prefix="study-load-") as tmp:
         workdir = Path(tmp)
@@ -174,15 +178,10 @@ def main(argv: list[str] | None = None) -> int:
             results.append(result)
     report = {
         "config": asdict(config),
-        "machine": {
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-            "load_average_1m": os.getloadavg()[0],
-        },
+        "machine": machine(),
         "results": results,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=2))
+    write_report(args.out, report)
     print(f"\nwrote {args.out}")
     if not all(r["verification"]["passed"] and not r["failures"] for r in results):
         return 1

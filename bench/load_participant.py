@@ -1,26 +1,33 @@
-"""One simulated participant of the load bench: a browser's cookie jar walking the whole study flow with think
-times, retries with backoff, double clicks, resubmissions, reloads, a second tab or abandoning; every
-confirmed answer recorded for the check from the database (bench/load_check.py).
+"""One simulated participant of the load bench: a browser's cookie jar walking the whole study flow (the
+spoken sound check, every trial page played for its clip's real length, the in-trial and page attention
+checks answered as instructed, the end page's completion code) with think times, retries with backoff,
+double clicks, resubmissions, reloads, a second tab or abandoning; every confirmed answer recorded for the
+check from the database (bench/load_check.py).
 """
 
 from __future__ import annotations
 
 import concurrent.futures
-import io
 import re
 import secrets
 import threading
 import time
-import wave
 from dataclasses import dataclass, field
 
 import numpy as np
 import requests
 
 from bench.load_config import LoadConfig, LoadError
+from bench.load_hearing import Hearing
 from study.definition import StudyDefinition
 from study.design import POSITIONS
-from study.testing import csrf_from, trial_config_from
+from study.testing import (
+    csrf_from,
+    hidden_fields,
+    instructed_answers,
+    trial_config_from,
+    wav_duration_s,
+)
 
 ROUTES = (  # (pattern, template); the first match names a request in the report
     (re.compile(r"^/$"), "/"),
@@ -40,20 +47,13 @@ def route_of(method: str, path: str) -> str:
     return f"{method} {path}"
 
 
-def count_beeps(wav_bytes: bytes) -> int:
-    """Tone bursts in a 16-bit mono WAV: 10 ms frames above a tenth of the peak, counted by rising edge."""
-    with wave.open(io.BytesIO(wav_bytes)) as w:
-        sr = w.getframerate()
-        pcm = np.frombuffer(w.readframes(w.getnframes()), dtype="<i2").astype(np.float64)
-    frame = sr // 100
-    n = len(pcm) // frame
-    loud = np.abs(pcm[: n * frame].reshape(n, frame)).max(axis=1) > 0.1 * np.abs(pcm).max()  # (n,)
-    return int(np.count_nonzero(loud[1:] & ~loud[:-1]) + loud[0])
+@dataclass(frozen=True)
+class HeardAudio:
+    """A trial page's audio as the participant heard it: its length, and the answer it asks for when it is an
+    in-trial check's instruction (None for an utterance)."""
 
-
-def wav_duration_s(wav_bytes: bytes) -> float:
-    with wave.open(io.BytesIO(wav_bytes)) as w:
-        return w.getnframes() / w.getframerate()
+    duration_s: float
+    instructed: int | None
 
 
 @dataclass
@@ -102,10 +102,11 @@ class SimParticipant:
         base_url: str,
         config: LoadConfig,
         definition: StudyDefinition,
+        hearing: Hearing,
         recorder: Recorder,
         deadline: float,
     ) -> None:
-        self.base, self.config, self.definition = base_url, config, definition
+        self.base, self.config, self.definition, self.hearing = base_url, config, definition, hearing
         self.recorder, self.deadline = recorder, deadline
         self.rng = np.random.default_rng([config.seed, index])
         self.http = requests.Session()
@@ -126,12 +127,23 @@ class SimParticipant:
             else None
         )
         self.fetched: set[str] = set()  # the HTTP cache: media URLs already loaded or prefetched
-        self.last_attempts = 0  # of the latest request: > 1 when an earlier attempt may have been stored
+        self.heard: dict[str, HeardAudio] = {}  # what the audio of those URLs holds
+        # attempts of this thread's latest request (a double click sends from two threads): > 1 when an
+        # earlier attempt may have been stored
+        self._attempts = threading.local()
 
     # -- plumbing
 
+    @property
+    def last_attempts(self) -> int:
+        return getattr(self._attempts, "n", 0)
+
     def think(self, seconds: float) -> None:
         time.sleep(seconds * self.config.think_scale)
+
+    def rate(self, seconds: float) -> None:
+        """The time spent on the answers, never under what the server accepts as a response time."""
+        time.sleep(max(seconds * self.config.think_scale, self.config.min_rating_s))
 
     def request(
         self, method: str, path: str, *, expect: tuple[int, ...], http: requests.Session | None = None, **kw
@@ -140,7 +152,7 @@ class SimParticipant:
         http = http or self.http
         route = route_of(method, path)
         for attempt in range(self.config.max_retries + 1):
-            self.last_attempts = attempt + 1
+            self._attempts.n = attempt + 1
             t0 = time.perf_counter()
             try:
                 r = http.request(
@@ -193,8 +205,8 @@ class SimParticipant:
                     loc = self.attention_check(loc.rsplit("/", 1)[1])
                 elif loc == "/p/end":
                     page = self.request("GET", "/p/end", expect=(200,))
-                    code = self.definition.completion_code
-                    if code and code not in page.text:
+                    code = self.config.completion_code
+                    if code not in page.text:
                         raise LoadError(f"the end page does not show the completion code {code!r}")
                     self.outcome.state = "completed"
                     return self.outcome
@@ -223,20 +235,28 @@ class SimParticipant:
         return self.follow(r.headers["Location"])
 
     def sound_check(self) -> str:
+        """The number the clip speaks, typed into the form with its hidden fields (csrf_token, attempt: a
+        retried form is then answered as its first attempt was)."""
         page = self.request("GET", "/p/instructions", expect=(200,))
-        token = csrf_from(page.text)
-        beeps = count_beeps(self.request("GET", "/p/sound-check.wav", expect=(200,)).content)
+        form = hidden_fields(page.text)
+        number = self.hearing.number(self.request("GET", "/p/sound-check.wav", expect=(200,)).content)
         self.think(self.config.instructions_think_s)
-        r = self.request("POST", "/p/instructions", expect=(302,), data={"csrf_token": token, "beeps": beeps})
+        r = self.request("POST", "/p/instructions", expect=(302,), data=form | {"number": number})
         return self.follow(r.headers["Location"])
 
-    def fetch_media(self, urls: list[str]) -> list[bytes]:
-        out = []
+    def fetch_media(self, urls: list[str]) -> None:
         for url in urls:
             if url not in self.fetched:
-                out.append(self.request("GET", url, expect=(200,)).content)
+                self.request("GET", url, expect=(200,))
                 self.fetched.add(url)
-        return out
+
+    def audio(self, url: str) -> HeardAudio:
+        """A trial page's audio, loaded once (the browser's cache keeps it)."""
+        if url not in self.heard:
+            data = self.request("GET", url, expect=(200,)).content
+            self.heard[url] = HeardAudio(wav_duration_s(data), self.hearing.instructed_answer(data))
+            self.fetched.add(url)
+        return self.heard[url]
 
     def open_trial(self, index: int) -> dict:
         page = self.request("GET", f"/p/trial/{index}", expect=(200, 302))
@@ -245,6 +265,7 @@ class SimParticipant:
         return trial_config_from(page.text)
 
     def events(self, config: dict, kinds: list[str], audio_time_s: float) -> None:
+        """Log playback events, each as it happens (the server's receive times are what it measures)."""
         body = {
             "events": [
                 {"type": k, "t_client_ms": round(time.monotonic() * 1000, 1), "audio_time_s": audio_time_s}
@@ -258,6 +279,15 @@ class SimParticipant:
             json=body,
             headers={"X-CSRFToken": config["csrf_token"]},
         )
+
+    def listen(self, config: dict, duration_s: float, start: str = "play") -> float:
+        """A playback to the end in real time, as the page logs it; returns when the server confirmed the
+        end (time.monotonic()). The response time counts from there: counted from the page's own end, an
+        end event held up by retries would claim more time than the server has seen since it."""
+        self.events(config, [start], 0.0)
+        time.sleep(duration_s)
+        self.events(config, ["ended"], duration_s)
+        return time.monotonic()
 
     def submit(self, config: dict, body: dict, http: requests.Session | None = None) -> dict:
         """The reply, with "retried" set when an earlier attempt got no answer (and may have been stored)."""
@@ -293,6 +323,7 @@ class SimParticipant:
             # a fresh browser opening the study link again: it must land on this same trial
             self.http = requests.Session()
             self.fetched.clear()
+            self.heard.clear()
             r = self.request("GET", "/", expect=(302,), params=self.params)
             resumed = self.follow(
                 self.request("GET", self.follow(r.headers["Location"]), expect=(302,)).headers["Location"]
@@ -303,30 +334,38 @@ class SimParticipant:
         config = self.open_trial(index)
         if config["trial_index"] != index:
             raise LoadError(f"/p/trial/{index} configures trial {config['trial_index']}")
-        media = self.fetch_media([config["audio_url"], *config["motion_urls"]])
-        duration_s = wav_duration_s(media[0]) if media else 2.5
+        heard = self.audio(config["audio_url"])
+        self.fetch_media(config["motion_urls"])
         if config["prefetch"]:
-            self.fetch_media([config["prefetch"]["audio_url"], *config["prefetch"]["motion_urls"]])
+            self.audio(config["prefetch"]["audio_url"])
+            self.fetch_media(config["prefetch"]["motion_urls"])
         if self.abandon_at == index:
             return None
-        self.events(config, ["play"], 0.0)
-        self.think(duration_s)
-        self.events(config, ["ended"], duration_s)
+        is_check = index >= self.definition.n_trials  # an in-trial check's page: n_trials + k
+        if is_check != (heard.instructed is not None):
+            what = "an in-trial check's instruction" if heard.instructed is not None else "an utterance"
+            raise LoadError(f"trial page {index} of {self.definition.n_trials} rating trials plays {what}")
+        ended_at = self.listen(config, heard.duration_s)
         if self.rng.random() < self.config.replay_p:
-            self.think(duration_s)
-            self.events(config, ["replay", "ended"], duration_s)
+            self.listen(config, heard.duration_s, "replay")  # the response time counts from the first end
         rating_s = float(self.rng.uniform(*self.config.rating_think_s))
-        self.think(rating_s)
+        self.rate(rating_s)
         if self.rng.random() < self.config.reload_p:
             resumed = self.follow(self.request("GET", "/p/", expect=(302,)).headers["Location"])
             if resumed != f"/p/trial/{index}":
                 raise LoadError(f"a reload of trial {index} resumed at {resumed}")
-            config = self.open_trial(index)  # a new page: the answers are given again
+            # a new page, which has the clip heard to the end again before it takes the answers
+            config = self.open_trial(index)
+            ended_at = self.listen(config, heard.duration_s)
+            self.rate(rating_s)
             self.outcome.reloads += 1
-        answers = {
-            p: {q: int(self.rng.integers(1, 8)) for q in self.definition.question_ids} for p in POSITIONS
-        }
-        body = {"answers": answers, "response_time_ms": round(rating_s * 1000)}
+        if is_check:
+            answers = instructed_answers(heard.instructed, self.definition.question_ids, POSITIONS)
+        else:
+            answers = {
+                p: {q: int(self.rng.integers(1, 8)) for q in self.definition.question_ids} for p in POSITIONS
+            }
+        body = {"answers": answers, "response_time_ms": round((time.monotonic() - ended_at) * 1000)}
         if self.rng.random() < self.config.double_click_p:
             reply = self.double_click(config, body)
         else:

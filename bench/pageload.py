@@ -23,7 +23,6 @@ import os
 import platform
 import secrets
 import statistics
-import subprocess
 import sys
 import tempfile
 from collections.abc import Iterator
@@ -33,23 +32,12 @@ from pathlib import Path
 
 from playwright.sync_api import Browser, sync_playwright
 
-from bench.server import Launch, Server, free_port, wait_until_ready
+from bench.report import write_report
+from bench.server import REPO, Launch, start_server
+from generator.render_page import CHROMIUM, CHROMIUM_ARGS  # headless, WebGL in software
 from study.testing import write_stimulus_folder
 
-REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "bench" / "out" / "pageload.json"
-CHROMIUM = Path("/usr/bin/chromium")
-# Headless chromium without a GPU: WebGL through SwiftShader, as in tests/study/test_browser.py.
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--use-gl=angle",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--no-first-run",
-]
 # Records the moment the page becomes playable, by the page's own clock (0 = navigation start).
 PLAYABLE_JS = """
 (() => {
@@ -105,9 +93,8 @@ def default_stimuli(workdir: Path) -> Path:
 
 @contextmanager
 def serve(app_root: Path, stimuli_dir: Path, workdir: Path) -> Iterator[tuple[str, str]]:
-    """gunicorn serving `app_root`'s app (its scripts/serve.sh, its code first on the path); yields (url,
-    researcher password)."""
-    port = free_port()
+    """gunicorn serving `app_root`'s app (its scripts/serve.sh, its code first on the path, bench/server.py);
+    yields (url, researcher password)."""
     password = secrets.token_urlsafe(16)
     launch = Launch(
         database_url=f"sqlite:///{workdir / 'study.db'}",
@@ -118,36 +105,11 @@ def serve(app_root: Path, stimuli_dir: Path, workdir: Path) -> Iterator[tuple[st
         # and needs no shared storage for the researcher login's throttle
         workers=1,
         threads=8,
-        port=port,
+        repo=app_root,
+        extra_env=(("STUDY_RESEARCHER_PASSWORD", password),),
     )
-    env = os.environ | {
-        "PY": sys.executable,
-        "PYTHONPATH": str(app_root),
-        "STUDY_DATABASE_URL": launch.database_url,
-        "STUDY_SECRET_KEY": launch.secret_key,
-        "STUDY_STIMULI_DIR": str(stimuli_dir),
-        "STUDY_RESEARCHER_PASSWORD": password,
-        "HOST": "127.0.0.1",
-        "PORT": str(port),
-        "STUDY_WORKERS": str(launch.workers),
-        "STUDY_THREADS": str(launch.threads),
-        "STUDY_ACCESS_LOG": str(workdir / "access.log"),
-        "STUDY_LOG_LEVEL": "warning",
-        "STUDY_SESSION_COOKIE_SECURE": "0",
-    }
-    log_path = workdir / "serve.log"
-    with log_path.open("ab") as log:
-        process = subprocess.Popen(
-            ["bash", str(app_root / "scripts" / "serve.sh")],
-            cwd=app_root,
-            env=env,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-    server = Server(launch, f"http://127.0.0.1:{port}", process, log_path, workdir / "access.log")
+    server = start_server(launch)
     try:
-        wait_until_ready(server, launch.ready_timeout_s)
         yield server.url, password
     finally:
         server.stop()
@@ -204,7 +166,7 @@ def run(app_root: Path, stimuli_dir: Path, config: PageloadConfig) -> dict[str, 
     with tempfile.TemporaryDirectory(prefix="pageload-") as tmp, sync_playwright() as playwright:
         with serve(app_root, stimuli_dir, Path(tmp)) as (base_url, password):
             url = f"{base_url}/researcher/preview/{first_utterance(stimuli_dir)}/0"
-            browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+            browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=list(CHROMIUM_ARGS))
             try:
                 for rate in config.rates_mbit:
                     runs = [measure_once(browser, url, password, rate, config) for _ in range(config.runs)]
@@ -258,8 +220,7 @@ def main(argv: list[str] | None = None) -> int:
         "machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} CPUs",
         "rates_mbit": results,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=2) + "\n")
+    write_report(args.out, report)
     print(f"wrote {args.out}")
     return 0
 

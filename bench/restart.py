@@ -12,9 +12,6 @@ null for it. The first start of each database is not timed (it creates the table
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import secrets
 import statistics
 import sys
@@ -25,8 +22,20 @@ from pathlib import Path
 
 import requests
 
-from bench.load_config import DATABASES
-from bench.server import REPO, Launch, Server, ServerError, database, spawn_server, start_server
+from bench.report import machine, machine_line, write_report
+from bench.server import (
+    DATABASES,
+    DEFAULT_WORKERS,
+    REPO,
+    Launch,
+    Server,
+    ServerError,
+    database,
+    database_list,
+    databases_problem,
+    spawn_server,
+    start_server,
+)
 from study.testing import write_stimulus_folder
 
 POLL_S = 0.01  # between two attempts; a refused connection returns at once
@@ -37,7 +46,7 @@ REQUEST_TIMEOUT_S = 10.0
 class RestartConfig:
     repeats: int = 5
     databases: tuple[str, ...] = DATABASES
-    workers: int = 2 * (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1) + 1
+    workers: int = DEFAULT_WORKERS
     threads: int = 4
     repo: Path = REPO
     stimuli_dir: Path | None = None  # None: the fixture folder of study/testing.py
@@ -46,9 +55,8 @@ class RestartConfig:
     def __post_init__(self) -> None:
         if self.repeats < 1:
             raise ValueError(f"repeats: must be at least 1, got {self.repeats}")
-        unknown = [d for d in self.databases if d not in DATABASES]
-        if unknown or not self.databases:
-            raise ValueError(f"databases: expected some of {list(DATABASES)}, got {list(self.databases)}")
+        if (problem := databases_problem(self.databases)) is not None:
+            raise ValueError(problem)
         if not (self.repo / "scripts" / "serve.sh").is_file():
             raise ValueError(f"repo: {self.repo} has no scripts/serve.sh")
 
@@ -128,7 +136,9 @@ def run_database(kind: str, config: RestartConfig, stimuli_dir: Path, workdir: P
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=RestartConfig.repeats)
-    parser.add_argument("--db", default=",".join(DATABASES), help="comma-separated: sqlite, postgres")
+    parser.add_argument(
+        "--db", type=database_list, default=",".join(DATABASES), help="comma-separated: sqlite, postgres"
+    )
     parser.add_argument("--workers", type=int, default=RestartConfig.workers)
     parser.add_argument("--threads", type=int, default=RestartConfig.threads)
     parser.add_argument("--repo", type=Path, default=REPO, help="the checkout to time (default this one)")
@@ -137,15 +147,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     config = RestartConfig(
         repeats=args.repeats,
-        databases=tuple(d.strip() for d in args.db.split(",") if d.strip()),
+        databases=args.db,
         workers=args.workers,
         threads=args.threads,
         repo=args.repo.resolve(),
         stimuli_dir=args.stimuli.resolve() if args.stimuli else None,
     )
     print(f"restart: {config.repo}, gunicorn {config.workers} workers x {config.threads} threads, "
-          f"{config.repeats} kills per database; {os.cpu_count()} CPUs, "
-          f"load average {os.getloadavg()[0]:.1f}")  # fmt: skip
+          f"{config.repeats} kills per database; {machine_line()}")  # fmt: skip
     results = []
     with tempfile.TemporaryDirectory(prefix="study-restart-") as tmp:
         workdir = Path(tmp)
@@ -161,15 +170,10 @@ def main(argv: list[str] | None = None) -> int:
                   f"max {page['max_s']}); kill -> /readyz 200: {ready_text}")  # fmt: skip
     report = {
         "config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(config).items()},
-        "machine": {
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-            "load_average_1m": os.getloadavg()[0],
-        },
+        "machine": machine(),
         "results": results,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=2))
+    write_report(args.out, report)
     print(f"wrote {args.out}")
     return 0
 

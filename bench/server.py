@@ -22,6 +22,9 @@ from sqlalchemy.exc import SQLAlchemyError
 from study.testing import PG_ADMIN_URL, fresh_postgres_database
 
 REPO = Path(__file__).resolve().parents[1]
+DATABASES = ("sqlite", "postgres")  # the kinds database() makes
+# gunicorn's rule of thumb: two workers per core the process may run on, and one more
+DEFAULT_WORKERS = 2 * (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1) + 1
 READY_POLL_S = 0.3
 READY_TIMEOUT_S = 180.0
 STOP_TIMEOUT_S = 30.0
@@ -29,6 +32,18 @@ STOP_TIMEOUT_S = 30.0
 
 class ServerError(RuntimeError):
     """A server that does not start, or a database that cannot be made for it; the message has the log."""
+
+
+def database_list(text: str) -> tuple[str, ...]:
+    """The databases of a comma-separated option (`--db sqlite,postgres`), blanks dropped."""
+    return tuple(d.strip() for d in text.split(",") if d.strip())
+
+
+def databases_problem(databases: tuple[str, ...]) -> str | None:
+    """What is wrong with a bench's `databases` (none, or one that is not in DATABASES); None when nothing."""
+    if not databases or any(d not in DATABASES for d in databases):
+        return f"databases: expected some of {list(DATABASES)}, got {list(databases)}"
+    return None
 
 
 @contextmanager
