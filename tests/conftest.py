@@ -1,10 +1,12 @@
-"""Fixtures shared by the whole suite: where the real data of ../shared lives."""
+"""Fixtures shared by the whole suite: where the real data of ../shared lives, and the generator's demo
+corpus, tiny checkpoints and stimulus sets."""
 
 from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -58,27 +60,33 @@ def link_dataset():
     return _link_dataset
 
 
-@pytest.fixture(scope="session")
-def demo_run(tmp_path_factory) -> tuple[Path, Path]:
-    """The demo corpus and a valid checkpoint on its skeleton: the demo preset with 16 units trained for one
-    epoch on 3 of the corpus's training utterances (a full epoch costs minutes on these CPUs; the predicted
-    condition only needs a working model). The checkpoint records the corpus's own test set."""
-    from generator.democorpus import write_demo_corpus
+def _tiny_run(corpus: Path, root: Path, preset_name: str) -> Path:
+    """A checkpoint of `preset_name` with 16 units trained for one epoch on 3 of the corpus's training
+    utterances (a full epoch costs minutes on these CPUs; a stimulus condition only needs a working model).
+    It records the corpus's own test set."""
     from generator.presets import get_preset
     from generator.split import Split, load_split
     from generator.train import train
 
+    split = load_split(corpus)
+    few = Split(config=split.config, test=split.test, train=split.train[:3], val=split.val[:1])
+    small = _link_dataset(corpus, root / f"small-{preset_name}", few)
+    base = get_preset(preset_name)
+    name = f"tiny-{preset_name}".removesuffix("-demo")  # tiny-demo is "tiny"
+    preset = replace(base, name=name, model=replace(base.model, hidden_units=16),
+                     train=replace(base.train, epochs=1))  # fmt: skip
+    return train(small, preset, root / f"run-{preset_name}", seed=0, progress=False).best_path
+
+
+@pytest.fixture(scope="session")
+def demo_run(tmp_path_factory) -> tuple[Path, Path]:
+    """The demo corpus and a valid checkpoint on its skeleton: the demo preset (a BiLSTM), made tiny."""
+    from generator.democorpus import write_demo_corpus
+
     root = tmp_path_factory.mktemp("demo")
     corpus = root / "corpus"
     write_demo_corpus(corpus, progress=False)
-    split = load_split(corpus)
-    few = Split(config=split.config, test=split.test, train=split.train[:3], val=split.val[:1])
-    small = _link_dataset(corpus, root / "small", few)
-    base = get_preset("demo")
-    preset = replace(base, name="tiny", model=replace(base.model, hidden_units=16),
-                     train=replace(base.train, epochs=1))  # fmt: skip
-    result = train(small, preset, root / "run", seed=0, progress=False)
-    return corpus, result.best_path
+    return corpus, _tiny_run(corpus, root, "demo")
 
 
 @pytest.fixture(scope="session")
@@ -91,3 +99,53 @@ def stimulus_set(demo_run, tmp_path_factory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("stimuli") / "set"
     manifest = make_stimuli(corpus, checkpoint, out, StimuliConfig(study_id="demo-test"), progress=False)
     return out, manifest
+
+
+def write_other_system(corpus: Path, out: Path, names, *, fps: float = 20.0) -> Path:
+    """Another system's output as such a system might write it: for each name, out/NAME.bvh holding the
+    corpus's recording of it resampled to `fps`, on the same skeleton written with other channels (every
+    rotation in XYZ order, the root's rotation channels before its position channels, 6 decimals)."""
+    from generator.bvh import Motion, Skeleton, read_bvh, write_bvh
+    from generator.rotations import euler_to_matrix_joints, matrix_to_euler_joints, resample_motion
+
+    out.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        motion = resample_motion(read_bvh(corpus / "motion" / f"{name}.bvh"), fps)
+        sk = motion.skeleton
+        rotation, position = ("Xrotation", "Yrotation", "Zrotation"), ("Xposition", "Yposition", "Zposition")
+        channels = tuple(rotation + (position if j == 0 else ()) for j in range(sk.n_joints))
+        xyz = Skeleton(sk.names, sk.parents, sk.offsets, channels, sk.end_sites)
+        matrices = euler_to_matrix_joints(motion.rotations_deg(), list(sk.rotation_orders))
+        euler = matrix_to_euler_joints(matrices, ["XYZ"] * sk.n_joints)  # (F, J, 3)
+        columns = [euler[:, 0], motion.positions()[:, 0], *(euler[:, j] for j in range(1, sk.n_joints))]
+        write_bvh(Motion(xyz, motion.frame_time_s, np.concatenate(columns, axis=1)), out / f"{name}.bvh",
+                  precision=6)  # fmt: skip
+    return out
+
+
+@pytest.fixture(scope="session")
+def other_system_writer():
+    """`write_other_system(corpus, out, names, fps=20.0)`: a folder of another system's BVH files."""
+    return write_other_system
+
+
+@pytest.fixture(scope="session")
+def systems_stimulus_set(demo_run, tmp_path_factory) -> tuple[Path, dict]:
+    """5 utterances x 6 conditions of the demo corpus: the paper's three, `rnn` (a tiny simple-RNN
+    checkpoint, --extra), `untrained` (--untrained) and `other` (another system's files at 20 fps in other
+    channels, --system; write_other_system)."""
+    from generator.split import load_split
+    from generator.stimuli import ExtraCondition, StimuliConfig, make_stimuli
+
+    corpus, checkpoint = demo_run
+    root = tmp_path_factory.mktemp("systems")
+    rnn = _tiny_run(corpus, root, "demo-rnn")
+    other = write_other_system(corpus, root / "other", load_split(corpus).test)
+    extras = [
+        ExtraCondition("rnn", "checkpoint", rnn),
+        ExtraCondition("untrained", "untrained"),
+        ExtraCondition("other", "files", other),
+    ]
+    cfg = StimuliConfig(study_id="demo-systems", n_utterances=5)
+    manifest = make_stimuli(corpus, checkpoint, root / "set", cfg, extras=extras, progress=False)
+    return root / "set", manifest

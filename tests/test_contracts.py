@@ -11,6 +11,7 @@ import re
 from pathlib import Path
 
 import pytest
+from manifest_builder import v2_manifest
 
 import contracts
 from analysis import ratings as analysis_ratings
@@ -18,7 +19,8 @@ from contracts.manifest import DURATION_ATOL_S
 from contracts.validation import load_schema
 from study import export as study_export
 from study import recruitment as study_recruitment
-from study.definition import SCALE_MAX, SCALE_MIN, load_definition
+from study.definition import DEFAULT_DEFINITION, load_definition
+from study.protocols import POSITIONS
 from study.schema import RATINGS_EXPORT_VIEW
 from study.testing import write_check_clips, write_stimulus_folder
 
@@ -65,26 +67,50 @@ def test_the_studys_writers_use_the_contracts_columns():
 
 
 def test_export_columns_are_the_contracts_on_every_side():
+    # today's 11 columns in their places, other_condition (pairwise) added last
     assert (
-        contracts.EXPORT_COLUMNS[:2] == ("participant_id", "list_id") and len(contracts.EXPORT_COLUMNS) == 11
+        contracts.EXPORT_COLUMNS[:2] == ("participant_id", "list_id") and len(contracts.EXPORT_COLUMNS) == 12
     )
+    assert contracts.EXPORT_COLUMNS[-1] == "other_condition"
     assert tuple(study_export.EXPORT_COLUMNS) == contracts.EXPORT_COLUMNS
     assert tuple(analysis_ratings.EXPORT_COLUMNS) == contracts.EXPORT_COLUMNS
     view_columns = re.findall(r" AS ([a-z_]+)", RATINGS_EXPORT_VIEW.split("FROM")[0])
     assert tuple(view_columns) == contracts.EXPORT_COLUMNS
 
 
-def test_the_rating_range_is_the_study_definitions_scale():
+def test_the_rating_range_and_positions_hold_every_protocols():
+    """The contract's range and positions hold every shipped definition's scale and positions (the data
+    dictionary beside each export states its own scale); the study's positions are the contract's."""
     rating = next(c for c in contracts.EXPORT_SPEC if c.name == "rating")
-    assert (rating.minimum, rating.maximum) == (SCALE_MIN, SCALE_MAX)
-    definition, _ = load_definition()
-    assert (definition.scale_min, definition.scale_max) == (SCALE_MIN, SCALE_MAX)
-    assert len(definition.scale["en"]) == SCALE_MAX - SCALE_MIN + 1
+    position = next(c for c in contracts.EXPORT_SPEC if c.name == "position")
+    assert position.values == POSITIONS
+    scales = set()
+    for path in sorted(DEFAULT_DEFINITION.parent.glob("*.json")):
+        definition, _ = load_definition(path)
+        assert rating.minimum <= definition.scale_min < definition.scale_max <= rating.maximum
+        assert set(definition.positions) <= set(position.values)
+        scales.add((definition.protocol, definition.scale_min, definition.scale_max))
+    assert scales == {("side-by-side", 1, 7), ("sliders", 0, 100), ("pairwise", -2, 2)}
 
 
-def _doc_example() -> dict:
+def test_the_dictionary_doc_and_schema_agree_with_the_analysis():
+    """docs/analysis.md's example dictionary is valid, and the analysis reads what the schema requires."""
+    text = (DOCS / "analysis.md").read_text(encoding="utf-8").split("## What the analysis reads", 1)[1]
+    example = json.loads(re.search(r"```json\n(.*?)```", text, flags=re.S).group(1))
+    assert contracts.dictionary_problems(example) == []
+    schema = load_schema(contracts.DICTIONARY_SCHEMA_FILE)
+    keys = re.findall(r"^\| `([a-z_.]+)` \| (yes|no)", text, flags=re.M)
+    required = {k for k, need in keys if need.startswith("yes") and "." not in k}
+    assert required - {"questions[].id"} <= set(schema["required"]) | {"questions"}
+    assert contracts.dictionary_problems(example | {"protocol": "mushra"}, source="d.json") == [
+        "d.json: protocol: must be one of ['side-by-side', 'sliders', 'pairwise'], got 'mushra'"
+    ]
+
+
+def _doc_examples() -> list[dict]:
+    """The JSON blocks of docs/manifest.md: the whole manifest, then a video stimulus."""
     text = (DOCS / "manifest.md").read_text(encoding="utf-8")
-    return json.loads(re.search(r"```json\n(.*?)```", text, flags=re.S).group(1))
+    return [json.loads(block) for block in re.findall(r"```json\n(.*?)```", text, flags=re.S)]
 
 
 def _keys(value: object) -> set[str]:
@@ -92,24 +118,33 @@ def _keys(value: object) -> set[str]:
 
 
 def test_the_manifest_doc_example_has_the_schemas_keys_at_every_level():
-    schema, example = load_schema("manifest.schema.json"), _doc_example()
+    schema, (example, video) = load_schema("manifest.schema.json"), _doc_examples()
     props = schema["properties"]
     assert _keys(example) == set(props) == set(schema["required"])
     assert _keys(example["generator"]) == set(props["generator"]["properties"])
     assert set(props["generator"]["properties"]["stimuli"]["required"]) <= _keys(
         example["generator"]["stimuli"]
     )
+    condition = props["conditions"]["items"]
+    assert all(
+        _keys(c) == set(condition["properties"]) == set(condition["required"]) for c in example["conditions"]
+    )
+    assert {c["role"] for c in example["conditions"]} == set(condition["properties"]["role"]["enum"])
     utterance = props["utterances"]["items"]
     assert _keys(example["utterances"][0]) == set(utterance["properties"])
     assert _keys(example["utterances"][0]["audio"]) == set(utterance["properties"]["audio"]["properties"])
+    stimulus = props["stimuli"]["items"]
     for stim in example["stimuli"]:
-        assert _keys(stim) == set(props["stimuli"]["items"]["properties"]) == set(stim)
+        assert _keys(stim) == set(stimulus["required"]) == set(stim) and stim["kind"] == "motion"
+    assert _keys(video) == set(stimulus["properties"]) and video["kind"] == "video"
+    assert contracts.manifest_problems(example | {"stimuli": example["stimuli"][:1]}) != []  # placeholders
 
 
 def test_the_manifest_doc_states_the_schemas_fields_and_numbers():
     text = (DOCS / "manifest.md").read_text(encoding="utf-8")
     schema = load_schema("manifest.schema.json")
     assert "contracts/manifest.schema.json" in text and "manifest_problems" in text
+    assert "manifest.v1.schema.json" in text and "upgrade_manifest" in text
     named: set[str] = set()
 
     def collect(node: object) -> None:
@@ -132,10 +167,17 @@ def test_the_manifest_doc_states_the_schemas_fields_and_numbers():
         "target_dbfs",
         "audio_level_dbfs",
     }
-    n_frames_min = schema["properties"]["stimuli"]["items"]["properties"]["n_frames"]["minimum"]
-    assert f"`n_frames` >= {n_frames_min}" in text
+    assert schema["properties"]["stimuli"]["items"]["properties"]["n_frames"]["minimum"] == 1
+    motion_rule = schema["properties"]["stimuli"]["items"]["allOf"][1]
+    assert motion_rule["if"]["properties"]["kind"]["const"] == "motion"
+    assert motion_rule["then"]["properties"]["n_frames"]["minimum"] == 2
+    assert "`n_frames` >= 2 for motion and >= 1 for video" in text
     assert f"within {DURATION_ATOL_S:g} s" in text
     assert "writer's order" in text and "SET" in text  # the one rule for the order of conditions
+    for role in contracts.ROLES:
+        assert f"- `{role}`:" in text
+    for container, (video_codec, audio_codec) in contracts.VIDEO_CODECS.items():
+        assert f"`{container}` with `{video_codec}` and `{audio_codec}`" in text
 
 
 # ---------------------------------------------------------------- every fixture manifest is valid
@@ -143,7 +185,9 @@ def test_the_manifest_doc_states_the_schemas_fields_and_numbers():
 
 def test_the_study_fixture_manifest_is_valid(tmp_path):
     path = write_stimulus_folder(tmp_path / "stimuli")
-    assert contracts.manifest_problems(json.loads(path.read_text()), source=str(path)) == []
+    fixture = json.loads(path.read_text())
+    assert contracts.manifest_problems(fixture, source=str(path)) == []
+    assert fixture["schema_version"] == contracts.SCHEMA_VERSION == 2  # fixtures write the current version
     few = write_stimulus_folder(tmp_path / "few", study_id="few", n_utterances=3)
     assert contracts.manifest_problems(json.loads(few.read_text())) == []
 
@@ -160,20 +204,19 @@ def test_the_generators_demo_stimuli_manifest_is_valid(stimulus_set):
 
 
 @pytest.fixture(scope="module")
-def good(tmp_path_factory) -> dict:
-    path = write_stimulus_folder(tmp_path_factory.mktemp("contract"), n_utterances=4)
-    return json.loads(path.read_text())
+def good() -> dict:
+    return v2_manifest(n_utterances=4)
 
 
 def _mismatched(m: dict) -> int:
-    return next(i for i, s in enumerate(m["stimuli"]) if s["condition"] == contracts.DONOR_CONDITION)
+    return next(i for i, s in enumerate(m["stimuli"]) if s["condition"] == "mismatched")
 
 
 BREAKS = {
     "not an object": (lambda m: [m], "m.json: <top>: the manifest must be a JSON object, got list"),
     "schema version": (
-        lambda m: m | {"schema_version": 2},
-        "m.json: schema_version: this app reads version 1",
+        lambda m: m | {"schema_version": 3},
+        "m.json: schema_version: this app reads versions 1 and 2, got 3",
     ),
     "missing key": (lambda m: {k: v for k, v in m.items() if k != "fps"}, "m.json: fps: is missing"),
     "unknown key": (lambda m: m | {"colour": "red"}, "m.json: <top>: unknown key(s) ['colour']"),
@@ -181,8 +224,24 @@ BREAKS = {
     "fps a string": (lambda m: m | {"fps": "60"}, "m.json: fps: expected int or float, got str '60'"),
     "fps zero": (lambda m: m | {"fps": 0}, "m.json: fps: must be > 0, got 0"),
     "conditions twice": (
-        lambda m: m | {"conditions": [*m["conditions"], "original"]},
-        "m.json: conditions: lists 'original' more than once",
+        lambda m: m | {"conditions": [*m["conditions"], m["conditions"][0] | {"role": "system"}]},
+        "m.json: conditions[3].name: 'original' is listed twice",
+    ),
+    "one condition": (
+        lambda m: m | {"conditions": m["conditions"][:1]},
+        "m.json: conditions: must hold at least 2 item(s), got 1",
+    ),
+    "role": (
+        lambda m: m | {"conditions": [m["conditions"][0] | {"role": "reference"}, *m["conditions"][1:]]},
+        "m.json: conditions[0].role: must be one of ['natural', 'mismatched', 'system'], got 'reference'",
+    ),
+    "origin without type": (
+        lambda m: m | {"conditions": [m["conditions"][0] | {"origin": {}}, *m["conditions"][1:]]},
+        "m.json: conditions[0].origin.type: is missing",
+    ),
+    "a condition name only (version 1's form)": (
+        lambda m: m | {"conditions": ["original", *m["conditions"][1:]]},
+        "m.json: conditions[0]: expected object, got str 'original'",
     ),
     "postprocess": (
         lambda m: m | {"generator": m["generator"] | {"postprocess": "blur"}},
@@ -214,7 +273,13 @@ STIMULUS_BREAKS = {  # (stimulus index or "mismatched", change, message); m.json
     "unknown utterance": (
         0, {"utterance": "utt_9", "id": "utt_9/original"}, ".utterance: 'utt_9' is not among utterances[]",
     ),
-    "donor on original": (0, {"donor": "utt_0003"}, ".donor: only mismatched stimuli have a donor"),
+    "donor on original": (
+        0, {"donor": "utt_0003"}, ".donor: only mismatched stimuli have a donor ('original' is a natural",
+    ),
+    "kind missing": (0, {"kind": None}, ".kind: must be one of ['motion', 'video'], got None"),
+    "a motion with a video's key": (0, {"width": 320}, ": a motion stimulus has no width (those are a video"),
+    "a motion not a .bvh": (0, {"path": "motion/utt_0000/a.txt"}, ".path: a motion stimulus is a .bvh file"),
+    "a video without its codecs": (0, {"kind": "video"}, ".container: is missing"),
     "donor null": ("mismatched", {"donor": None}, ".donor: a mismatched stimulus needs a donor other than"),
     "donor itself": (
         "mismatched", {"donor": "utt_0000"}, ".donor: a mismatched stimulus needs a donor other than 'utt_0",
@@ -265,20 +330,20 @@ def test_check_manifest_raises_every_problem_at_once(good):
 
 
 def test_an_export_row_is_checked_against_the_columns():
-    row = ["p1", 0, 3, "utt_0001", "left", "original", "Q1", 7, 2500, "2026-12-13T13:00:00.000Z", "false"]
+    row = ["p1", 0, 3, "utt_0001", "left", "original", "Q1", 7, 2500, "2026-12-13T13:00:00.000Z", "false", ""]
     assert contracts.export_row_problems(row) == []
     assert contracts.export_row_problems(dict(zip(contracts.EXPORT_COLUMNS, row, strict=True))) == []
     bad = [*row]
-    bad[4], bad[7], bad[9] = "top", 8, "13:00"
+    bad[4], bad[7], bad[9] = "top", 101, "13:00"
     problems = contracts.export_row_problems(bad, source="r.csv:2")
     assert problems == [
-        "r.csv:2: position: must be one of ['left', 'centre', 'right'], got 'top'",
-        "r.csv:2: rating: must be <= 7, got 8",
+        f"r.csv:2: position: must be one of {list(POSITIONS)}, got 'top'",
+        "r.csv:2: rating: must be <= 100, got 101",
         "r.csv:2: submitted_at: must be an ISO 8601 UTC time with milliseconds, YYYY-MM-DDTHH:MM:SS.mmmZ, "
         "got '13:00'",
     ]
     assert contracts.export_row_problems(row[:-1]) == [
-        "ratings export: <row>: must hold at least 11 item(s), got 10"
+        "ratings export: <row>: must hold at least 12 item(s), got 11"
     ]
 
 

@@ -89,7 +89,11 @@ def _bad(export: pd.DataFrame, row: int, column: str, value: object) -> pd.DataF
         ("rating", "good", r"r\.csv:12: rating is not an integer: 'good'"),
         ("rating", "", r"r\.csv:12: rating is not an integer: ''"),
         ("trial_index", "x", r"r\.csv:12: trial_index is not an integer: 'x'"),
-        ("position", "top", r"r\.csv:12: position 'top' is not one of left, centre, right"),
+        (
+            "position",
+            "top",
+            r"r\.csv:12: position 'top' is not one of left, centre-left, centre, centre-right, right",
+        ),
         (
             "condition",
             "baseline",

@@ -91,7 +91,7 @@ def test_the_between_subjects_anova_rejects_too_often_under_the_null():
     ("changes", "message"),
     [
         ({"n_participants": 0}, r"need at least 1 participant and 1 trial, got 0 and 15"),
-        ({"conditions": ("a",), "effects": (("Q1", (0.0,)),)}, r"2 to 3 conditions can be simulated, got 1"),
+        ({"conditions": ("a",), "effects": (("Q1", (0.0,)),)}, r"2 to 4 conditions can be simulated, got 1"),
         ({"effects": (("Q1", (0.0, 1.0)),)}, r"effects for Q1 have 2 values, there are 3 conditions"),
         ({"effects": ()}, r"effects names no question"),
         ({"residual_sd": -1.0}, r"residual_sd must be >= 0, got -1.0"),

@@ -6,10 +6,12 @@ import logging
 import struct
 from pathlib import Path
 
+import librosa
 import numpy as np
 import pytest
 import soundfile as sf
 
+from generator import audio as audio_mod
 from generator.audio import (
     AlignmentError,
     AudioError,
@@ -164,7 +166,6 @@ def test_frame_rules_agree_for_any_length() -> None:
         n_feature_frames(-1, cfg)
 
 
-@pytest.mark.filterwarnings("ignore:n_fft=512 is too large")
 def test_mfcc_frame_count_for_odd_lengths() -> None:
     cfg = FeatureConfig()
     rng = np.random.default_rng(0)
@@ -175,6 +176,38 @@ def test_mfcc_frame_count_for_odd_lengths() -> None:
         )
     with pytest.raises(AudioError, match="mono"):
         mfcc(np.zeros((2, 100), np.float32), cfg)
+
+
+def _librosa_mfcc(y: np.ndarray, cfg: FeatureConfig) -> np.ndarray:
+    """librosa's MFCC of the whole signal in one call: what `mfcc` computes in stretches."""
+    return librosa.feature.mfcc(
+        y=y, sr=cfg.sr, n_mfcc=cfg.n_mfcc, n_fft=cfg.n_fft, hop_length=cfg.hop_length,
+        win_length=cfg.win_length, n_mels=cfg.n_mels, fmin=cfg.fmin_hz, fmax=cfg.fmax_hz, center=True,
+    ).T  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "cfg", [FeatureConfig(), FeatureConfig(hop_s=0.05, window_s=0.05)], ids=["10ms", "50ms"]
+)
+def test_mfcc_in_stretches_equals_librosa_on_the_whole_signal(
+    cfg: FeatureConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The features are computed in stretches of at most MFCC_STRETCH_FRAMES frames (memory does not grow with
+    the audio): they are librosa's for the whole signal to float32 rounding (BLAS may pick other kernels for
+    other shapes, whose last bits differ; 4e-6 seen on values of about 1-100), at every stretch boundary, with
+    a quiet part whose decibel floor is set by the loud part's peak (top_db) and any remainder of frames."""
+    rng = np.random.default_rng(3)
+    loud = np.repeat(rng.uniform(0.05, 1.0, 40), 1000)  # a loudness that changes every 1000 samples
+    loud[8000:20000] = 1e-6  # nearly silent: its floor comes from the loudest stretch
+    y = (rng.standard_normal(loud.size) * loud).astype(np.float32)
+    monkeypatch.setattr(audio_mod, "MFCC_STRETCH_FRAMES", 64)
+    for n in (y.size, y.size - 37, 64 * cfg.hop_length, 64 * cfg.hop_length + 1, 130 * cfg.hop_length + 99):
+        np.testing.assert_allclose(
+            mfcc(y[:n], cfg), _librosa_mfcc(y[:n], cfg), rtol=1e-5, atol=1e-4, err_msg=f"{n} samples"
+        )
+    monkeypatch.undo()
+    long = np.tile(y, 30)[: 45 * cfg.sr]  # 45 s: two stretches of the default size at 10 ms, one at 50 ms
+    np.testing.assert_allclose(mfcc(long, cfg), _librosa_mfcc(long, cfg), rtol=1e-5, atol=1e-4)
 
 
 def test_stack_context_orders_neighbours_and_repeats_edges() -> None:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from generator.bvh import BVHError, BVHWarning, Motion, Skeleton, read_bvh, write_bvh
+from generator.bvh import BVHError, BVHWarning, Motion, Skeleton, read_bvh, write_bvh, writer
 from generator.kinematics import forward_kinematics
 
 _SHARED_BVH = Path(__file__).resolve().parents[3] / "shared" / "data" / "bvh"
@@ -606,6 +606,23 @@ def test_write_precision_and_exact_header(tmp_path):
     assert not list(tmp_path.glob("*.partial"))
     with pytest.raises(BVHError, match=r"precision must be an int from 0 to 17"):
         write_bvh(motion, tmp_path / "bad.bvh", precision=-1)
+
+
+def test_frames_written_in_stretches_give_one_line_per_frame(tmp_path, monkeypatch):
+    """The MOTION section is formatted a stretch of frames at a time (memory): the text is one line per
+    frame, in order, whatever the stretch, and reads back."""
+    rng = np.random.default_rng(0)
+    motion = basic_motion(tmp_path).with_values(rng.uniform(-180, 180, (11, BASIC_VALUES.shape[1])))
+    texts = []
+    for stretch in (1, 4, 11, 2048):
+        monkeypatch.setattr(writer, "WRITE_STRETCH_FRAMES", stretch)
+        write_bvh(motion, tmp_path / f"s{stretch}.bvh", precision=3)
+        texts.append((tmp_path / f"s{stretch}.bvh").read_text())
+    assert all(t == texts[0] for t in texts)
+    rows = texts[0].split("Frame Time: 0.04\n")[1].split("\n")
+    assert len(rows) == 12 and rows[-1] == ""  # 11 frame lines, the file ends with a line break
+    assert rows[4] == " ".join(f"{v:.3f}" for v in motion.values[4])
+    np.testing.assert_allclose(read_bvh(tmp_path / "s4.bvh").values, motion.values, atol=5e-4)
 
 
 def test_write_into_missing_folder_fails_clearly(tmp_path):

@@ -10,11 +10,14 @@ import pandas as pd
 import pytest
 
 from generator import evaluate as ev
+from generator.checkpoint import load_checkpoint
 from generator.cli import main
+from generator.split import load_split
 
 EXPECTED_COLUMNS = [
-    "system", "kind", "euler_mse_deg2", "geodesic_deg", "ape", "jerk", "jerk_true", "acceleration",
-    "acceleration_true", "speed_hellinger", "beat_consistency", "beat_consistency_true",
+    "system", "kind", "postprocess", "euler_mse_deg2", "wrapped_euler_mse_deg2", "geodesic_deg", "ape",
+    "jerk", "jerk_true", "acceleration", "acceleration_true", "speed_hellinger", "beat_consistency",
+    "beat_consistency_true",
 ]  # fmt: skip
 
 
@@ -27,13 +30,37 @@ def table(demo_run) -> pd.DataFrame:
 def test_one_row_per_system_with_the_documented_columns(table, demo_run):
     assert list(table.columns) == EXPECTED_COLUMNS
     run_name = demo_run[1].parent.name
-    assert list(table["system"]) == [run_name, "mismatched", "mean_pose", "ground_truth"]
-    assert list(table["kind"]) == ["checkpoint", "control", "baseline", "reference"]
+    assert list(table["system"]) == [run_name, run_name, "mismatched", "mean_pose", "ground_truth"]
+    assert list(table["kind"]) == ["checkpoint", "checkpoint", "control", "baseline", "reference"]
+    assert list(table["postprocess"]) == [
+        "none (the network's output)", "paper (keyframes at 10 fps, slerp between them)", "recorded",
+        "held still", "recorded",
+    ]  # fmt: skip
+
+
+def test_the_papers_loss_is_reported_for_the_networks_output_only(table, demo_run):
+    corpus, checkpoint = demo_run
+    gen = load_checkpoint(checkpoint)
+    expected = ev.network_euler_mse_deg2(gen, corpus, load_split(corpus).test)
+    assert table["euler_mse_deg2"].iloc[0] == pytest.approx(expected) and expected > 0
+    assert table["euler_mse_deg2"].iloc[1:].isna().all()
+    # the raw output is rougher than the paper's keyframes + slerp, which removes frame-to-frame jitter
+    raw, smooth = table.iloc[0], table.iloc[1]
+    assert smooth["jerk"] < raw["jerk"]
+    assert (table["wrapped_euler_mse_deg2"].iloc[:4] > 0).all()
+
+
+def test_the_papers_loss_is_that_of_the_test_utterances_in_training_units(demo_run):
+    """network_euler_mse_deg2 is the training log's val_euler_mse_deg2 when given the validation set."""
+    corpus, checkpoint = demo_run
+    gen = load_checkpoint(checkpoint)
+    logged = gen.info["history"][-1][3]  # train.HISTORY_COLUMNS: val_euler_mse_deg2
+    assert ev.network_euler_mse_deg2(gen, corpus, gen.info["split"]["val"]) == pytest.approx(logged, rel=1e-4)
 
 
 def test_ground_truth_row_has_its_own_values_and_no_comparisons(table):
     gt = table.set_index("system").loc["ground_truth"]
-    for column in ("euler_mse_deg2", "geodesic_deg", "ape", "speed_hellinger"):
+    for column in ("euler_mse_deg2", "wrapped_euler_mse_deg2", "geodesic_deg", "ape", "speed_hellinger"):
         assert math.isnan(gt[column])
     assert gt["jerk"] == pytest.approx(gt["jerk_true"])
     assert gt["acceleration"] == pytest.approx(gt["acceleration_true"])
@@ -53,7 +80,7 @@ def test_reference_systems_behave_as_their_definitions_say(table):
     for row in (mean, mismatched):
         assert row["jerk_true"] == pytest.approx(gt["jerk"])
         assert row["acceleration_true"] == pytest.approx(gt["acceleration"])
-    for column in ("euler_mse_deg2", "geodesic_deg", "ape"):
+    for column in ("wrapped_euler_mse_deg2", "geodesic_deg", "ape"):
         assert mismatched[column] > 0 and mean[column] > 0
     assert 0 < mismatched["geodesic_deg"] <= 180
 
@@ -72,10 +99,11 @@ def test_cli_writes_csv_markdown_and_config(table, demo_run, tmp_path, capsys, m
         main(["evaluate", str(corpus), "--checkpoint", str(checkpoint), "-o", str(out), "--no-progress"]) == 0
     )
     written = pd.read_csv(out / "metrics.csv")
-    assert list(written.columns) == EXPECTED_COLUMNS and len(written) == 4
+    assert list(written.columns) == EXPECTED_COLUMNS and len(written) == 5
     markdown = (out / "metrics.md").read_text()
     assert markdown.splitlines()[2] == "| " + " | ".join(EXPECTED_COLUMNS) + " |"
-    assert "| ground_truth | reference |  |  |  |" in markdown
+    assert "| ground_truth | reference | recorded |  |  |  |  |" in markdown
+    assert "euler_mse_deg2: the paper's loss (Table 1" in markdown
     assert "speed_hellinger: 50 equal bins" in markdown
     assert asked == {
         "checkpoints": [checkpoint],
@@ -107,6 +135,8 @@ def test_config_validation():
         ev.EvalConfig(postprocess="blur")
     with pytest.raises(ev.EvaluateError, match="speed_bins"):
         ev.EvalConfig(speed_bins=1)
+    with pytest.raises(ev.EvaluateError, match="keyframe_fps must be > 0"):
+        ev.EvalConfig(keyframe_fps=0.0)
 
 
 def test_audio_onsets_are_the_attacks_of_syllable_like_bursts():

@@ -31,6 +31,9 @@ CONVENTION = {
     "evaluate": (("dataset",), True, True, True),
     "stimuli": (("dataset",), True, True, True),
     "check-stimuli": (("folder",), False, False, False),
+    "spoken-checks": ((), True, False, False),
+    "render": (("inputs",), True, True, False),
+    "evaluate-systems": ((), True, True, False),
 }
 
 
@@ -97,6 +100,12 @@ FAILING_CALLS = {
         t / "absent" / "split.json",
     ),
     "check-stimuli": lambda t: ([str(t)], t / "manifest.json"),
+    "spoken-checks": lambda t: (["-o", str(t / "absent")], t / "absent"),
+    "render": lambda t: ([str(t / "speech.wav"), str(t / "m.bvh"), "-o", str(t / "v.mp4")], t / "speech.wav"),
+    "evaluate-systems": lambda t: (
+        ["--reference", str(t / "absent"), "--system", f"a={t}", "-o", str(t / "eval")],
+        t / "absent",
+    ),
 }
 
 

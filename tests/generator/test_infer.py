@@ -9,16 +9,35 @@ import numpy as np
 import pytest
 import soundfile as sf
 import torch
+from scipy.signal import savgol_filter
 
-from generator import cli
-from generator.audio import FeatureConfig
+from generator import cli, infer
+from generator.audio import FeatureConfig, mfcc
 from generator.bvh import Motion, Skeleton, read_bvh, write_bvh
 from generator.checkpoint import CheckpointError, load_checkpoint
-from generator.infer import InferError, generate_motion, keyframe_indices, slerp_keyframes
+from generator.infer import (
+    DEFAULT_KEYFRAME_FPS,
+    DEFAULT_SAVGOL_WINDOW_S,
+    InferError,
+    generate_motion,
+    keyframe_indices,
+    predict,
+    slerp_keyframes,
+)
 from generator.model import ModelConfig
 from generator.presets import LEG_JOINTS_PATTERN, Preset, TargetConfig, TrainConfig
-from generator.rotations import euler_to_matrix_joints, geodesic_angle_deg, quat_normalize, quat_to_matrix
+from generator.rotations import (
+    euler_to_matrix_joints,
+    geodesic_angle_deg,
+    matrix_to_quat,
+    matrix_to_sixd,
+    quat_continuity,
+    quat_normalize,
+    quat_to_matrix,
+    sixd_to_matrix,
+)
 from generator.split import SplitConfig
+from generator.targets import decode_euler, decode_matrices, matrices_to_euler
 from generator.train import train
 
 SR = 16000
@@ -246,3 +265,40 @@ def test_generate_command_reports_bad_input(checkpoint: Path, tmp_path: Path, ca
         cli.main(["generate", str(not_wav), "--checkpoint", str(tmp_path / "none.pt"), "-o", str(out)]) == 1
     )
     assert "none.pt: no such checkpoint" in capsys.readouterr().err
+
+
+def _whole_sequence_motion(gen, audio: np.ndarray, postprocess: str) -> Motion:
+    """The post-processing over all frames at once (as generate_motion computed it before it worked in
+    stretches): the reference its stretches must reproduce exactly."""
+    cfg = gen.preset.features
+    y = predict(gen, mfcc(audio, cfg))
+    T, orders, rep, joints = len(y), gen.orders, gen.preset.target.representation, list(gen.joints)
+    euler = np.repeat(gen.template.rotations_deg(), T, axis=0)
+    if postprocess == "none":
+        euler[:, joints] = decode_euler(y, orders, rep)
+    elif postprocess == "paper":
+        keys = keyframe_indices(T, cfg.fps, DEFAULT_KEYFRAME_FPS)
+        q = quat_continuity(matrix_to_quat(decode_matrices(y[keys], orders, rep)), axis=0)
+        euler[:, joints] = matrices_to_euler(quat_to_matrix(slerp_keyframes(q, keys, T)), orders)
+    else:
+        window = min(2 * int(round(DEFAULT_SAVGOL_WINDOW_S * cfg.fps / 2)) + 1, T if T % 2 else T - 1)
+        six = savgol_filter(matrix_to_sixd(decode_matrices(y, orders, rep)), window, 2, axis=0, mode="interp")
+        euler[:, joints] = matrices_to_euler(sixd_to_matrix(six), orders)
+    return gen.template.with_rotations(euler, frame_time_s=1.0 / cfg.fps)
+
+
+@pytest.mark.parametrize("postprocess", ["paper", "savgol", "none"])
+def test_postprocessing_in_stretches_equals_the_whole_sequence(
+    checkpoint: Path, monkeypatch: pytest.MonkeyPatch, postprocess: str
+) -> None:
+    """Slerp, matrices, Euler angles and their unwrapping run in stretches of POST_STRETCH_FRAMES into one
+    preallocated array, so that memory does not grow with the audio: the values are exactly those of the
+    whole sequence at once, for stretches shorter than the smoothing window too."""
+    gen = load_checkpoint(checkpoint)
+    audio = _speech(3.1)
+    whole = _whole_sequence_motion(gen, audio, postprocess)
+    assert whole.n_frames == 156
+    for stretch in (1, 7, 50, infer.POST_STRETCH_FRAMES):
+        monkeypatch.setattr(infer, "POST_STRETCH_FRAMES", stretch)
+        motion = generate_motion(gen, audio, sr=SR, postprocess=postprocess)
+        np.testing.assert_array_equal(motion.values, whole.values, err_msg=f"stretches of {stretch} frames")

@@ -24,18 +24,33 @@ def test_euler_mse_of_a_constant_offset_is_its_square():
     assert metrics.euler_mse_deg2(true + 2.0, true) == pytest.approx(4.0)
 
 
-def test_euler_mse_ignores_wraps_and_whole_turns():
-    # the reference crosses +180 and is written wrapped, as a BVH file would; the prediction is 1 degree
-    # ahead, written unwrapped and one full turn higher: only the 1-degree error is real
+def test_euler_mse_is_the_papers_plain_mse_of_the_angles_as_given():
+    """Table 1's loss: a prediction one turn away from the file's angle is charged the whole turn, as the
+    paper's network, which regressed the BVH's numbers, was."""
+    true = np.array([[170.0], [179.0], [-172.0], [-163.0]])  # written wrapped, as a BVH file holds them
+    pred = np.array([[171.0], [180.0], [-171.0], [-162.0]])
+    assert metrics.euler_mse_deg2(pred, true) == pytest.approx(1.0)
+    pred[2:] += 360.0  # the same rotations, on the next turn
+    assert metrics.euler_mse_deg2(pred, true) == pytest.approx((1 + 1 + 361**2 + 361**2) / 4)
+
+
+def test_wrapped_euler_mse_forgives_whole_turns_and_is_never_larger():
     true_unwrapped = np.array([170.0, 179.0, 188.0, 197.0])
     true = (true_unwrapped + 180.0) % 360.0 - 180.0  # 170, 179, -172, -163
-    pred = true_unwrapped + 1.0 + 360.0
-    assert metrics.euler_mse_deg2(pred[:, None], true[:, None]) == pytest.approx(1.0)
+    pred = true_unwrapped + 1.0 + 360.0  # 1 degree ahead, unwrapped and a full turn higher
+    assert metrics.wrapped_euler_mse_deg2(pred[:, None], true[:, None]) == pytest.approx(1.0)
+    rng = np.random.default_rng(1)
+    a, b = rng.uniform(-400, 400, (50, 3)), rng.uniform(-180, 180, (50, 3))
+    assert metrics.wrapped_euler_mse_deg2(a, b) <= metrics.euler_mse_deg2(a, b)
+    assert metrics.wrapped_euler_mse_deg2(np.array([[179.0]]), np.array([[-179.0]])) == pytest.approx(4.0)
 
 
-def test_euler_mse_rejects_mismatched_shapes():
+@pytest.mark.parametrize("metric", [metrics.euler_mse_deg2, metrics.wrapped_euler_mse_deg2])
+def test_euler_mse_rejects_mismatched_shapes_and_no_frames(metric):
     with pytest.raises(MetricsError, match=r"\(10, 3\).*\(9, 3\)"):
-        metrics.euler_mse_deg2(np.zeros((10, 3)), np.zeros((9, 3)))
+        metric(np.zeros((10, 3)), np.zeros((9, 3)))
+    with pytest.raises(MetricsError, match="no frames"):
+        metric(np.zeros((0, 3)), np.zeros((0, 3)))
 
 
 def test_geodesic_error_is_the_mean_rotation_angle():

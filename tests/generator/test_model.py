@@ -41,10 +41,18 @@ def _batch(seed: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 @pytest.mark.parametrize(
-    ("recurrent", "bidirectional"), [("lstm", True), ("lstm", False), ("rnn", False), ("rnn", True)]
+    ("recurrent", "bidirectional", "activation"),
+    [
+        ("lstm", True, "tanh"),
+        ("lstm", False, "tanh"),
+        ("lstm", True, "relu"),  # the paper's cell: generator/lstm.py's KerasLSTM
+        ("lstm", False, "relu"),
+        ("rnn", False, "tanh"),
+        ("rnn", True, "tanh"),
+    ],
 )
-def test_output_shape_and_zero_padding(recurrent: str, bidirectional: bool) -> None:
-    net = _net(recurrent=recurrent, bidirectional=bidirectional)
+def test_output_shape_and_zero_padding(recurrent: str, bidirectional: bool, activation: str) -> None:
+    net = _net(recurrent=recurrent, bidirectional=bidirectional, activation=activation)
     x, lengths = _batch()
     y = net(x, lengths)
     assert y.shape == (3, 40, 9)

@@ -1,6 +1,7 @@
-"""`python -m generator spoken-checks` (generator/spoken_checks.py): espeak-ng's clips of the ten digits and
-of the instructed answers in Japanese and English, or the researcher's recordings, written as 16-bit mono WAV
-at one loudness with a checks.json that passes the contract and that the study's load-stimuli accepts.
+"""`python -m generator spoken-checks` (generator/spoken_checks.py): espeak-ng's clips of the ten digits, of
+the instructed answers and of the slider values to give ("please rate this one N") in Japanese and English,
+or the researcher's recordings, written as 16-bit mono WAV at one loudness with a checks.json that passes the
+contract and that the study's load-stimuli accepts.
 Skipped, with the reason, where espeak-ng is not installed (`make system-packages` installs it).
 """
 
@@ -22,6 +23,7 @@ from generator.loudness import active_level_dbfs
 from generator.spoken_checks import (
     SpokenChecksConfig,
     SpokenChecksError,
+    number_words,
     parse_clip_option,
     write_spoken_checks,
 )
@@ -50,7 +52,7 @@ def test_every_clip_is_spoken_in_both_languages_at_one_loudness(spoken):
     keys = {(c["id"], c["language"]) for c in doc["clips"]}
     assert keys == {(f"digit-{d}", lang) for d in range(10) for lang in ("ja", "en")} | {
         (f"answer-{n}", lang) for n in (2, 6) for lang in ("ja", "en")
-    }
+    } | {(f"rate-{n}", lang) for n in (23, 48, 81) for lang in ("ja", "en")}
     assert doc["generator"]["synthesiser"].startswith("eSpeak NG")
     cfg = SpokenChecksConfig()
     for clip in doc["clips"]:
@@ -66,6 +68,13 @@ def test_every_clip_is_spoken_in_both_languages_at_one_loudness(spoken):
         by_key["answer-6", "ja"]["text"] == "このクリップでは、すべてのしつもんに、ろくとこたえてください。"
     )
     assert by_key["answer-6", "en"]["answer"] == 6 and by_key["digit-7", "ja"]["text"] == "なな"
+    rate = by_key["rate-48", "en"]
+    assert (rate["kind"], rate["answer"]) == ("rating", 48)
+    assert rate["text"] == "Attention check. Please rate this one forty-eight."
+    assert (
+        by_key["rate-23", "ja"]["text"]
+        == "ちゅういかくにんです。これは、にじゅうさん、とひょうかしてください。"
+    )
     # a sentence is longer than a word; no clip is empty
     assert by_key["answer-2", "en"]["duration_s"] > 2 * by_key["digit-2", "en"]["duration_s"] > 0
 
@@ -90,7 +99,7 @@ def test_the_study_loads_the_spoken_checks_and_speaks_a_number(tmp_path):
 def test_a_recording_replaces_the_synthesised_clip(tmp_path, monkeypatch):
     sr = 16000
     recordings = []
-    for clip_id in [f"digit-{d}" for d in range(10)] + ["answer-3"]:
+    for clip_id in [f"digit-{d}" for d in range(10)] + ["answer-3", "rate-48"]:
         path = tmp_path / f"{clip_id}.wav"
         t_s = np.arange(sr // 2) / sr
         sf.write(path, np.stack([np.sin(2 * np.pi * 300 * t_s)] * 2, axis=1) * 0.1, sr)  # stereo: averaged
@@ -98,11 +107,27 @@ def test_a_recording_replaces_the_synthesised_clip(tmp_path, monkeypatch):
     monkeypatch.setattr(shutil, "which", lambda name: None)  # no espeak-ng needed when every clip is recorded
     folder = tmp_path / "folder"
     folder.mkdir()
-    doc = write_spoken_checks(folder, SpokenChecksConfig(languages=("en",), answers=()), recordings)
+    doc = write_spoken_checks(
+        folder, SpokenChecksConfig(languages=("en",), answers=(), ratings=()), recordings
+    )
     assert {c["source"] for c in doc["clips"]} == {"file"} and doc["generator"]["synthesiser"] is None
     answer3 = next(c for c in doc["clips"] if c["id"] == "answer-3")
     assert (answer3["kind"], answer3["answer"], answer3["sr"]) == ("instruction", 3, sr)
     assert sf.info(folder / answer3["path"]).channels == 1
+    rate48 = next(c for c in doc["clips"] if c["id"] == "rate-48")
+    assert (rate48["kind"], rate48["answer"], rate48["source"]) == ("rating", 48, "file")
+
+
+def test_numbers_are_spoken_as_words():
+    said = {n: (number_words(n, "en"), number_words(n, "ja")) for n in (0, 10, 13, 20, 23, 48, 81, 99, 100)}
+    assert said == {
+        0: ("zero", "ぜろ"), 10: ("ten", "じゅう"), 13: ("thirteen", "じゅうさん"),
+        20: ("twenty", "にじゅう"), 23: ("twenty-three", "にじゅうさん"),
+        48: ("forty-eight", "よんじゅうはち"), 81: ("eighty-one", "はちじゅういち"),
+        99: ("ninety-nine", "きゅうじゅうきゅう"), 100: ("one hundred", "ひゃく"),
+    }  # fmt: skip
+    with pytest.raises(ValueError, match="0..100, got 101"):
+        number_words(101, "en")
 
 
 def test_bad_options_and_a_missing_synthesiser_are_named(tmp_path, monkeypatch):
@@ -117,6 +142,12 @@ def test_bad_options_and_a_missing_synthesiser_are_named(tmp_path, monkeypatch):
         parse_clip_option(f"digit-12:en:{tmp_path / 'x.wav'}")
     with pytest.raises(SpokenChecksError, match="--answers: must be on the scale 1..7, got \\[8\\]"):
         SpokenChecksConfig(answers=(8,))
+    with pytest.raises(
+        SpokenChecksError, match="--ratings: must be on the slider scale 0..100, got \\[101\\]"
+    ):
+        SpokenChecksConfig(ratings=(101,))
+    with pytest.raises(SpokenChecksError, match="a rating clip's id is rate-0 ... rate-100"):
+        parse_clip_option(f"rate-07:en:{tmp_path / 'x.wav'}")
     monkeypatch.setattr(shutil, "which", lambda name: None)
     with pytest.raises(SpokenChecksError, match="espeak-ng is not installed \\(Debian: apt-get install"):
         write_spoken_checks(tmp_path, SpokenChecksConfig())

@@ -17,7 +17,7 @@ import contracts
 import generator
 from generator import stimuli
 from generator.bvh import Motion, Skeleton, read_bvh, write_bvh
-from generator.checkpoint import CheckpointError
+from generator.checkpoint import CheckpointError, load_checkpoint
 from generator.cli import main
 from generator.donors import DonorError, choose_donors, select_utterances
 from generator.files import sha256_file
@@ -25,6 +25,8 @@ from generator.loudness import LoudnessError, active_level_dbfs, normalise_loudn
 from generator.manifest import check_stimuli
 from generator.split import Split, load_split
 from generator.stimuli import StimuliConfig, StimuliError
+from generator.stimulus_files import fixed_channels
+from study.testing import write_check_clips
 
 # ------------------------------------------------------------------------------------------ donor choice
 
@@ -164,6 +166,7 @@ EXPECTED_STIMULUS_KEYS = {
     "id",
     "utterance",
     "condition",
+    "kind",
     "path",
     "sha256",
     "duration_s",
@@ -220,16 +223,22 @@ def test_mismatched_motion_is_a_recorded_donor_cut_at_its_end(stimulus_set, demo
     assert set(donors) <= set(split.test) | set(split.val) and not set(donors) & set(split.train)
     assert len(set(donors)) == 15
     assert all(s["donor"] is None for s in manifest["stimuli"] if s["condition"] != "mismatched")
+    # every channel the model predicts is the recording's (the others hold the template pose in every
+    # condition: tests/generator/test_stimulus_files.py)
+    moving = ~fixed_channels(load_checkpoint(demo_run[1]))
     for stim in mismatched:
         donor = read_bvh(corpus / "motion" / f"{stim['donor']}.bvh")  # recorded at 60 fps, the display rate
         assert donor.n_frames >= stim["n_frames"]
         written = read_bvh(out / stim["path"])
-        np.testing.assert_allclose(written.values, donor.values[: stim["n_frames"]], atol=2e-4)
+        np.testing.assert_allclose(
+            written.values[:, moving], donor.values[: stim["n_frames"], moving], atol=2e-4
+        )
     for stim in (s for s in manifest["stimuli"] if s["condition"] == "original"):
         recorded = read_bvh(corpus / "motion" / f"{stim['utterance']}.bvh")
         np.testing.assert_allclose(
-            read_bvh(out / stim["path"]).values, recorded.values[: stim["n_frames"]], atol=2e-4
-        )
+            read_bvh(out / stim["path"]).values[:, moving], recorded.values[: stim["n_frames"], moving],
+            atol=2e-4,
+        )  # fmt: skip
 
 
 def test_every_clip_has_one_loudness(stimulus_set):
@@ -251,16 +260,22 @@ def test_manifest_schema_is_pinned(stimulus_set, demo_run):
     assert all(set(u) == EXPECTED_UTTERANCE_KEYS for u in manifest["utterances"])
     assert all(set(u["audio"]) == EXPECTED_AUDIO_KEYS for u in manifest["utterances"])
     assert all(set(s) == EXPECTED_STIMULUS_KEYS for s in manifest["stimuli"])
-    assert manifest["schema_version"] == 1 and manifest["study_id"] == "demo-test"
-    assert manifest["conditions"] == ["original", "predicted", "mismatched"]
+    assert manifest["schema_version"] == 2 and manifest["study_id"] == "demo-test"
+    assert manifest["conditions"] == [
+        {"name": "original", "role": "natural", "origin": {"type": "recording"}},
+        {"name": "predicted", "role": "system", "origin": {"type": "checkpoint",
+         "checkpoint_sha256": sha256_file(demo_run[1]), "preset": "tiny", "postprocess": "paper"}},
+        {"name": "mismatched", "role": "mismatched", "origin": {"type": "recording"}},
+    ]  # fmt: skip
     assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", manifest["created_utc"])
     gen = manifest["generator"]
     assert gen["version"] == generator.__version__
     assert gen["checkpoint_sha256"] == sha256_file(demo_run[1])
     assert gen["postprocess"] == "paper" and gen["seed"] == 0
+    assert gen["stimuli"]["keyframe_fps"] == 10.0 and gen["stimuli"]["motion_decimals"] == 4
     assert gen["config"]["preset"]["name"] == "tiny"
     for stim in manifest["stimuli"]:
-        assert stim["id"] == f"{stim['utterance']}/{stim['condition']}"
+        assert stim["id"] == f"{stim['utterance']}/{stim['condition']}" and stim["kind"] == "motion"
         assert stim["path"] == f"motion/{stim['utterance']}/{stim['condition']}.bvh"
         assert stim["duration_s"] == pytest.approx((stim["n_frames"] - 1) / stim["fps"])
 
@@ -323,6 +338,28 @@ def test_check_stimuli_reports_missing_files_and_wrong_lengths(stimulus_set, tmp
     assert len(problems) == 3
 
 
+def test_a_version_1_folder_still_checks_and_is_replaced_as_version_2(stimulus_set, demo_run, tmp_path):
+    out, manifest = stimulus_set
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    old = json.loads(json.dumps(manifest))
+    old["schema_version"] = 1
+    old["conditions"] = [c["name"] for c in old["conditions"]]
+    for stim in old["stimuli"]:
+        del stim["kind"]
+    (copy / "manifest.json").write_text(json.dumps(old))
+    assert check_stimuli(copy) == []
+    assert contracts.check_manifest(old)["conditions"] == [
+        {**c, "origin": {"type": "checkpoint", "checkpoint_sha256": c["origin"]["checkpoint_sha256"]}}
+        if c["role"] == "system" else c
+        for c in manifest["conditions"]
+    ]  # fmt: skip
+    # a folder of version 1 is replaced like any other (what `make demo` finds from before)
+    cfg = StimuliConfig(study_id="demo-test", n_utterances=2)
+    new = stimuli.make_stimuli(*demo_run, copy, cfg, force=True, progress=False)
+    assert new["schema_version"] == 2 and check_stimuli(copy) == []
+
+
 def test_check_stimuli_applies_the_manifest_contract(stimulus_set, tmp_path):
     out, manifest = stimulus_set
     assert contracts.manifest_problems(manifest) == []  # what the generator writes keeps the contract
@@ -330,11 +367,11 @@ def test_check_stimuli_applies_the_manifest_contract(stimulus_set, tmp_path):
     shutil.copytree(out, copy)
     mpath = copy / "manifest.json"
     edited = json.loads(mpath.read_text())
-    edited["schema_version"] = 2
+    edited["schema_version"] = 3
     mpath.write_text(json.dumps(edited))
     (problem,) = check_stimuli(copy)  # an unknown version is the one problem named
-    assert problem.startswith(f"{mpath}: schema_version") and "2" in problem
-    edited["schema_version"] = 1
+    assert problem.startswith(f"{mpath}: schema_version") and "got 3" in problem
+    edited["schema_version"] = 2
     edited["stimuli"][0]["donor"] = "utt_9999"  # stimuli[0] is an original
     edited["utterances"][0]["audio"]["sr"] = True
     mpath.write_text(json.dumps(edited))
@@ -459,3 +496,16 @@ def test_same_study_is_replaced_only_with_force(stimulus_set, demo_run, tmp_path
     assert len([p for p in copy.rglob("*") if p.is_file()]) == 1 + 5 * 4
     assert check_stimuli(copy) == []
     assert json.loads((copy / "manifest.json").read_text()) == new
+
+
+def test_the_spoken_checks_beside_a_set_are_replaced_with_it(stimulus_set, demo_run, tmp_path, caplog):
+    out, _ = stimulus_set
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    write_check_clips(copy)  # checks.json and its clips count as the set's own files
+    n_checks = len(json.loads((copy / contracts.CHECKS_NAME).read_text())["clips"]) + 1
+    with caplog.at_level(logging.WARNING, logger="generator.stimuli"):
+        stimuli.make_stimuli(*demo_run, copy, StimuliConfig(study_id="demo-test", n_utterances=2), force=True,
+                             progress=False)  # fmt: skip
+    assert f"deleted the {61 + n_checks} files" in caplog.text
+    assert not (copy / contracts.CHECKS_NAME).exists() and not (copy / "checks").exists()

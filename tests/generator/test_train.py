@@ -13,7 +13,7 @@ import pytest
 import soundfile as sf
 import torch
 
-from generator import cli
+from generator import cli, metrics
 from generator import train as train_mod
 from generator.audio import FeatureConfig
 from generator.bvh import Motion, Skeleton, write_bvh
@@ -24,7 +24,7 @@ from generator.model import ModelConfig
 from generator.presets import PRESETS, Preset, PresetError, TargetConfig, TrainConfig, get_preset
 from generator.rotations import euler_to_matrix_joints, geodesic_angle_deg
 from generator.split import SplitConfig
-from generator.targets import decode_euler, encode_targets, euler_sq_error_sum
+from generator.targets import decode_euler, encode_targets
 from generator.train import TrainError, train
 
 ORDERS = ("ZXY", "ZYX", "XYZ", "YXZ", "XZY", "YZX")
@@ -73,7 +73,10 @@ def tiny_data(tmp_path_factory) -> Path:
 
 
 def _losses(result) -> list[tuple[float, float, float]]:
-    return [(h["train_loss"], h["val_loss"], h["val_euler_deg2"]) for h in result.history]
+    return [
+        (h["train_loss"], h["val_loss"], h["val_euler_mse_deg2"], h["val_wrapped_euler_mse_deg2"])
+        for h in result.history
+    ]
 
 
 # ------------------------------------------------------------------------------------------- runs and files
@@ -91,7 +94,7 @@ def test_same_seed_same_losses_other_seed_other_losses(tiny_data: Path, tmp_path
 def test_run_folder_contents_and_checkpoint_format(tiny_data: Path, tmp_path: Path) -> None:
     result = train(tiny_data, _preset(), tmp_path / "run", progress=False)
     run = tmp_path / "run"
-    for name in ("best.pt", "last.pt", "config.json", "history.csv", "loss.png"):
+    for name in ("final.pt", "best.pt", "last.pt", "config.json", "history.csv", "loss.png"):
         assert (run / name).is_file(), name
     ckpt = torch.load(run / "best.pt", weights_only=True)  # plain dicts and tensors only
     assert Preset.from_dict(ckpt["preset"]) == _preset()
@@ -107,7 +110,9 @@ def test_run_folder_contents_and_checkpoint_format(tiny_data: Path, tmp_path: Pa
     with (run / "history.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert [int(r["epoch"]) for r in rows] == [1, 2]
-    assert float(rows[-1]["val_euler_deg2"]) == pytest.approx(result.history[-1]["val_euler_deg2"])
+    assert float(rows[-1]["val_euler_mse_deg2"]) == pytest.approx(result.history[-1]["val_euler_mse_deg2"])
+    assert ckpt["format_version"] == 2 and ckpt["constant_channels"] == ["Hips Xposition", "Hips Yposition",
+                                                                       "Hips Zposition"]  # fmt: skip
     assert (run / "loss.png").read_bytes()[:4] == b"\x89PNG"
 
 
@@ -175,7 +180,9 @@ def test_continuous_targets_and_fk_loss_train(
     preset = _preset(epochs=1).with_options(representation=representation, fk_loss_weight=fk)
     result = train(tiny_data, preset, tmp_path / "run", progress=False)
     h = result.history[0]
-    assert np.isfinite([h["train_loss"], h["val_loss"], h["val_euler_deg2"]]).all()
+    assert np.isfinite([h["train_loss"], h["val_loss"], h["val_wrapped_euler_mse_deg2"]]).all()
+    # the paper's loss is defined on Euler outputs only
+    assert np.isfinite(h["val_euler_mse_deg2"]) == (representation == "euler")
     ckpt = torch.load(result.best_path, weights_only=True)
     assert ckpt["n_out"] == 4 * {"sixd": 6, "quat": 4, "euler": 3}[representation]
     assert (ckpt["normaliser"]["position_scale"] > 1.0) == (fk > 0)  # cm-scale spread of joint positions
@@ -187,8 +194,8 @@ def test_train_command(tiny_data: Path, tmp_path: Path, monkeypatch, capsys) -> 
     argv = ["train", str(tiny_data), "--preset", "tiny", "-o", str(out), "--epochs", "1", "--no-progress"]
     assert cli.main(argv + ["--target", "sixd"]) == 0
     captured = capsys.readouterr()
-    assert "checkpoint" in captured.out
-    assert "epoch 1/1  train" in captured.err  # the per-epoch log line, on stderr without a terminal
+    assert f"model {out / 'best.pt'} (best epoch 1)" in captured.out
+    assert "epoch 1/1  train_loss" in captured.err  # the per-epoch log line, on stderr without a terminal
     assert json.loads((out / "config.json").read_text())["preset"]["target"]["representation"] == "sixd"
     assert cli.main(argv) == 1  # the run folder exists: refused with a message, not a traceback
     err = capsys.readouterr().err
@@ -214,12 +221,7 @@ def test_decode_inverts_encode(representation: str) -> None:
     back = decode_euler(encode_targets(euler, ORDERS, representation), ORDERS, representation)
     angle = geodesic_angle_deg(euler_to_matrix_joints(back, ORDERS), euler_to_matrix_joints(euler, ORDERS))
     assert angle.max() < 1e-3
-    assert euler_sq_error_sum(back, euler) < 1e-4  # same angles up to whole turns
-
-
-def test_euler_error_is_wrap_aware() -> None:
-    assert euler_sq_error_sum(np.array([179.0, 10.0]), np.array([-179.0, 370.0])) == pytest.approx(4.0)
-    assert euler_sq_error_sum(np.array([0.0]), np.array([30.0])) == pytest.approx(900.0)
+    assert metrics.wrapped_euler_mse_deg2(back, euler) < 1e-6  # same angles up to whole turns
 
 
 @pytest.mark.parametrize("representation", ["euler", "sixd", "quat"])
@@ -254,7 +256,9 @@ def test_paper_presets() -> None:
     assert (paper.features.hop_s, paper.features.context, paper.features.fps) == (0.01, 25, 100.0)
     assert (paper.model.hidden_units, paper.model.dropout, paper.model.recurrent) == (256, 0.1, "lstm")
     assert paper.model.bidirectional and paper.train.epochs == 100 and paper.split.val_fraction == 0.1
-    assert paper.target == TargetConfig(representation="euler", fk_loss_weight=0.0, exclude_joints=None)
+    assert paper.target == TargetConfig(
+        representation="euler", fk_loss_weight=0.0, exclude_joints=None, normalise=False, unwrap=False
+    )
     assert (revised.features.hop_s, revised.features.context, revised.features.fps) == (0.05, 30, 20.0)
     assert revised.train.epochs == 500
     assert rnn.model.recurrent == "rnn" and replace(rnn, name="paper", model=paper.model) == paper
@@ -318,8 +322,10 @@ def test_bilstm_beats_simple_rnn_beats_mean_pose_on_the_demo_corpus(
     """
     bilstm = train(demo_corpus, get_preset("demo"), tmp_path / "bilstm", epochs=5, progress=False)
     rnn = train(demo_corpus, get_preset("demo-rnn"), tmp_path / "rnn", epochs=5, progress=False)
-    assert bilstm.mean_pose_val_euler_deg2 == pytest.approx(rnn.mean_pose_val_euler_deg2)
-    mean_pose = bilstm.mean_pose_val_euler_deg2
-    assert bilstm.best_val_euler_deg2 < 0.9 * rnn.best_val_euler_deg2
-    assert rnn.best_val_euler_deg2 < 0.9 * mean_pose
-    assert bilstm.best_val_euler_deg2 < 0.5 * mean_pose
+    assert bilstm.mean_pose_val_euler_mse_deg2 == pytest.approx(rnn.mean_pose_val_euler_mse_deg2)
+    mean_pose = bilstm.mean_pose_val_euler_mse_deg2
+    bilstm_mse = bilstm.row(bilstm.best_epoch)["val_euler_mse_deg2"]
+    rnn_mse = rnn.row(rnn.best_epoch)["val_euler_mse_deg2"]
+    assert bilstm_mse < 0.9 * rnn_mse
+    assert rnn_mse < 0.9 * mean_pose
+    assert bilstm_mse < 0.5 * mean_pose

@@ -16,6 +16,7 @@ from pg_server import skip_unless_reachable
 
 from study import create_app
 from study.testing import (
+    SYSTEMS_CONDITIONS,
     LiveServer,
     app_config,
     fresh_postgres_database,
@@ -33,6 +34,15 @@ def stimuli_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A real stimulus folder of 15 utterances x (original, predicted, mismatched) with manifest.json."""
     root = tmp_path_factory.mktemp("stimuli")
     write_stimulus_folder(root)
+    return root
+
+
+@pytest.fixture(scope="session")
+def systems_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A fixture stimulus folder of 15 utterances x the five conditions of the demo's systems set (original,
+    predicted, mismatched, rnn, untrained), for the slider and pairwise definitions."""
+    root = tmp_path_factory.mktemp("systems")
+    write_stimulus_folder(root, study_id="systems", conditions=SYSTEMS_CONDITIONS)
     return root
 
 
@@ -66,8 +76,8 @@ def reset_postgres(app) -> None:
     engine = app.extensions["study_db"].engine
     with engine.begin() as conn:
         conn.exec_driver_sql(
-            "TRUNCATE events, ratings, attention_responses, trial_slots, trials, participants, researchers "
-            "RESTART IDENTITY CASCADE"
+            "TRUNCATE events, ratings, slider_values, attention_responses, trial_slots, trials, "
+            "participants, researchers RESTART IDENTITY CASCADE"
         )
         others = "SELECT id FROM studies WHERE study_id <> 'fixture'"
         their_utterances = f"SELECT id FROM utterances WHERE study_pk IN ({others})"

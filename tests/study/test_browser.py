@@ -11,7 +11,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import mimetypes
 from collections.abc import Iterator
 from pathlib import Path
 from urllib.parse import urlparse
@@ -19,12 +18,19 @@ from urllib.parse import urlparse
 import budoux
 import numpy as np
 import pytest
+from page_harness import (
+    ARTIFACTS,
+    REPO,
+    THREE_DIR,
+    in_viewport,
+    launched_chromium,
+    researcher_page,
+    serve_checkout_file,
+)
 from PIL import Image
-from playwright.sync_api import sync_playwright
 from scipy.spatial.transform import Rotation
 from sqlalchemy import select
 
-from study.auth import DEFAULT_USERNAME
 from study.db import get_session
 from study.design import ARRANGEMENTS
 from study.models import Event, Participant, Trial
@@ -32,38 +38,13 @@ from study.testing import COMPLETION_CODE
 
 pytestmark = pytest.mark.browser
 
-REPO = Path(__file__).resolve().parents[2]
-CHROMIUM = Path("/usr/bin/chromium")
-THREE_DIR = REPO / "node_modules" / "three"
-ARTIFACTS = REPO / "test-artifacts"
-# Headless chromium on a machine without a GPU: WebGL through ANGLE's software rasteriser (SwiftShader).
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--use-gl=angle",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--autoplay-policy=no-user-gesture-required",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 VIEWPORT = {"width": 1280, "height": 900}
 
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[object]:
-    if not CHROMIUM.exists():
-        pytest.skip(f"{CHROMIUM} is absent: `make system-packages` installs Debian's chromium")
-    if not (THREE_DIR / "build" / "three.module.js").exists():
-        pytest.skip(
-            f"{THREE_DIR} is absent: `npm ci` (or `make node-env`) installs three.js from package-lock.json"
-        )
-    with sync_playwright() as playwright:
-        chromium = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+    with launched_chromium() as chromium:
         yield chromium
-        chromium.close()
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -101,19 +82,8 @@ def _serve_checkout(route) -> None:
     path = urlparse(route.request.url).path
     if path == "/":
         route.fulfill(status=200, content_type="text/html", body=HARNESS_HTML)
-        return
-    if path.startswith("/static/"):
-        file = REPO / "static" / path.removeprefix("/static/")
-    elif path.startswith("/vendor/three/"):
-        file = THREE_DIR / path.removeprefix("/vendor/three/")
-    else:
+    elif not serve_checkout_file(route, path):
         route.fulfill(status=404, body="not found")
-        return
-    if not file.is_file():
-        route.fulfill(status=404, body="not found")
-        return
-    kind = "text/javascript" if file.suffix == ".js" else mimetypes.guess_type(file.name)[0] or "text/plain"
-    route.fulfill(status=200, content_type=kind, body=file.read_bytes())
 
 
 @pytest.fixture(scope="module")
@@ -842,16 +812,6 @@ def phrase_boundaries(text: str) -> set[int]:
     return allowed
 
 
-def in_viewport(box: dict | None, width: int, height: int) -> bool:
-    return (
-        box is not None
-        and box["x"] >= 0
-        and box["y"] >= 0
-        and box["x"] + box["width"] <= width + 0.5
-        and box["y"] + box["height"] <= height + 0.5
-    )
-
-
 @pytest.mark.parametrize("lang", list(LOCALES))
 @pytest.mark.parametrize(("width", "height"), SCREENS, ids=[f"{w}x{h}" for w, h in SCREENS])
 def test_the_whole_trial_fits_one_screen_and_japanese_breaks_between_phrases(
@@ -1129,13 +1089,8 @@ def test_researcher_preview_plays_in_the_same_player(browser, live_server) -> No
     utterance = manifest["utterances"][0]["utterance"]
     arrangement = len(ARRANGEMENTS) - 1
     context = browser.new_context(viewport=VIEWPORT, screen=VIEWPORT)
-    page = context.new_page()
-    page.goto(f"{live_server.url}/researcher/preview/{utterance}/{arrangement}")
     # the researcher's login form, which brings them back to the page they asked for
-    page.fill("#username", DEFAULT_USERNAME)
-    page.fill("#password", live_server.app.config["RESEARCHER_PASSWORD"])
-    with page.expect_navigation():
-        page.click("form button[type=submit]")
+    page = researcher_page(context, live_server, f"/researcher/preview/{utterance}/{arrangement}")
     assert urlparse(page.url).path == f"/researcher/preview/{utterance}/{arrangement}"
     shown = page.eval_on_selector_all(".preview-condition", "spans => spans.map((span) => span.textContent)")
     assert shown == [f"({DEFINITION['conditions'][i]})" for i in ARRANGEMENTS[arrangement]]

@@ -21,6 +21,7 @@ from contracts import (
     TRIALS_COLUMNS,
     TRIALS_SCHEMA_FILE,
     TRIALS_SPEC,
+    dictionary_problems,
     export_row_problems,
     row_problems,
 )
@@ -36,7 +37,7 @@ AUTH = {"Authorization": "Basic " + base64.b64encode(":".join(RESEARCHER).encode
 
 CONTRACT_COLUMNS = [
     "participant_id", "list_id", "trial_index", "utterance_id", "position", "condition", "question", "rating",
-    "response_time_ms", "submitted_at", "excluded",
+    "response_time_ms", "submitted_at", "excluded", "other_condition",
 ]  # fmt: skip
 
 
@@ -86,8 +87,18 @@ def test_export_csv_holds_135_rows_per_complete_participant(app, runner, tmp_pat
         mine = [r for r in rows if r["participant_id"] == pid]
         assert Counter(r["condition"] for r in mine) == {"original": 45, "predicted": 45, "mismatched": 45}
         assert sorted({int(r["trial_index"]) for r in mine}) == list(range(15))
+    assert all(r["other_condition"] == "" for r in rows)  # pairwise rows only name one
     dictionary = (tmp_path / "ratings.dictionary.md").read_text()
     assert "| participant_id | string |" in dictionary and "ジェスチャは自然だと思いますか？" in dictionary
+    # the analysis's dictionary beside it names the paper's protocol, scale and questions
+    design = json.loads((tmp_path / "ratings.dictionary.json").read_text())
+    assert dictionary_problems(design, source="ratings.dictionary.json") == []
+    assert (design["protocol"], design["scale"], design["conditions"]) == (
+        "side-by-side", {"min": 1, "max": 7}, ["original", "predicted", "mismatched"],
+    )  # fmt: skip
+    assert [q["id"] for q in design["questions"]] == ["Q1", "Q2", "Q3"] and design[
+        "reference_conditions"
+    ] == []
 
 
 def test_export_condition_is_what_was_shown_at_that_position(app):
@@ -190,6 +201,7 @@ def test_the_trials_file_holds_the_playback_behind_each_page(app, runner, tmp_pa
     mine = [r for r in rows if r["participant_id"] == done.public_id()]
     assert [int(r["trial_index"]) for r in mine] == list(range(17))
     assert [r["check_id"] for r in mine[15:]] == ["TC1", "TC2"] and not any(r["check_id"] for r in mine[:15])
+    assert not any(r["position"] for r in rows)  # one playback per side-by-side page: no slot
     by_index = {int(r["trial_index"]): r for r in mine}
     assert by_index[15]["utterance_id"] == by_index[7]["utterance_id"]  # TC1 shows trial 7's figures
     for r in mine:

@@ -26,6 +26,7 @@ from studyflow import Walker, answers, row_counts
 import study.db
 from bench.load_check import verify
 from bench.load_config import LoadConfig
+from bench.load_hearing import Hearing
 from bench.load_participant import Recorder, SimParticipant
 from bench.server import Launch, database, free_port, start_server
 from study import create_app
@@ -86,9 +87,12 @@ def confirmed_answers(outcomes) -> dict[tuple[str, int, str, str], int]:
 @pytest.mark.parametrize("kind", ["sqlite", pytest.param("postgres", marks=POSTGRES)])
 def test_sigkill_mid_study_keeps_every_confirmed_answer_and_resumes(kind, tmp_path, stimuli_dir):
     definition, _ = load_definition()
+    hearing = Hearing.of_folder(stimuli_dir, definition)
+    # every page is heard for its clip's real length (2-3 s, the server's clock): no replays, to stay short
     config = LoadConfig(
         participants=3,
         think_scale=0.01,
+        replay_p=0.0,
         abandon_fraction=0.0,
         second_tab_p=0.0,
         max_retries=16,
@@ -106,13 +110,14 @@ def test_sigkill_mid_study_keeps_every_confirmed_answer_and_resumes(kind, tmp_pa
                 workers=2,
                 threads=2,
                 through_serve_sh=False,
+                extra_env=(("STUDY_COMPLETION_CODE", config.completion_code),),
             )
         )
         base = server.url
         recorder = Recorder()
         deadline = time.monotonic() + config.max_duration_s
         # one participant walked by hand to trial 3, to check where it resumes after the crash
-        walker = SimParticipant(999, base, config, definition, recorder, deadline)
+        walker = SimParticipant(999, base, config, definition, hearing, recorder, deadline)
         assert walker.enter() == "/p/"
         assert (
             walker.follow(walker.request("GET", "/p/", expect=(302,)).headers["Location"])
@@ -122,7 +127,7 @@ def test_sigkill_mid_study_keeps_every_confirmed_answer_and_resumes(kind, tmp_pa
         for index in range(3):
             assert loc == f"/p/trial/{index}", loc
             loc = walker.trial(index)
-        sims = [SimParticipant(i, base, config, definition, recorder, deadline) for i in range(3)]
+        sims = [SimParticipant(i, base, config, definition, hearing, recorder, deadline) for i in range(3)]
         pool = concurrent.futures.ThreadPoolExecutor(max_workers=len(sims))
         try:
             futures = [pool.submit(s.run, 0.1 * i) for i, s in enumerate(sims)]
@@ -152,8 +157,9 @@ def test_sigkill_mid_study_keeps_every_confirmed_answer_and_resumes(kind, tmp_pa
     assert [o.state for o in outcomes] == ["completed"] * len(sims), [o.detail for o in outcomes]
     assert sum(o.retries for o in outcomes) > 0, "the kill did not interrupt anyone"
     for o in outcomes:
-        # after the restart each one went on from its first unanswered trial: nothing skipped, nothing redone
-        assert sorted(o.confirmed) == list(range(definition.n_trials))
+        # after the restart each one went on from its first unanswered page: nothing skipped, nothing redone
+        # (the rating trials 0..n_trials-1 and the in-trial checks' pages after them)
+        assert sorted(o.confirmed) == list(range(definition.n_pages))
         assert all(o.confirmed[i] == answers_ for i, answers_ in killed_at[o.pid].items())
     assert verification["passed"], verification
     assert verification["lost"] == 0 and verification["duplicated"] == 0

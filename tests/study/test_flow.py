@@ -60,10 +60,14 @@ def _played(study, public_id: str, index: int, at) -> None:
     _with_participant(public_id, log)
 
 
+def _body(value: int, question_ids, response_time_ms: int = 1000) -> dict:
+    return {"answers": _answers(value, question_ids), "response_time_ms": response_time_ms}
+
+
 def _save(study, pid, index, value, now):
     d = study.definition
     return _with_participant(
-        pid, lambda s, p: save_trial(s, p, study, index, _answers(value, d.question_ids), 1000, now)
+        pid, lambda s, p: save_trial(s, p, study, index, _body(value, d.question_ids), now)
     )
 
 
@@ -142,8 +146,9 @@ def test_saving_is_once_in_order_after_listening_and_never_changes_an_answer(sta
     assert missing.value.status == 404
     _played(study, pid, 0, now - timedelta(seconds=5))
     assert _save(study, pid, 0, 3, now)[0] == "saved"
+    # the same answers again (another response time: the page measured anew) change nothing
     again = _with_participant(
-        pid, lambda s, p: save_trial(s, p, study, 0, _answers(3, d.question_ids), 99, now)
+        pid, lambda s, p: save_trial(s, p, study, 0, _body(3, d.question_ids, 1500), now)
     )
     assert again == ("already_saved", Step("trial", trial_index=1))
     with pytest.raises(ParticipantError) as changed:

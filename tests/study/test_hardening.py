@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import base64
 import logging
+import os
 import re
 import secrets
 import shutil
@@ -38,7 +39,10 @@ PASSWORD = RESEARCHER[1]
 ADDRESS = "198.51.100.7"  # the test client's address unless a test gives another
 # the schema's fingerprint per recorded version (SQLite's DDL): a change of study/models.py or the export view
 # must come with a new SCHEMA_VERSION and its fingerprint here
-FINGERPRINTS = {2: "c1545fdec6c3dedac0670c2b397e772f25b1210bedf1aa20ca4230b7aad992d3"}
+FINGERPRINTS = {
+    2: "c1545fdec6c3dedac0670c2b397e772f25b1210bedf1aa20ca4230b7aad992d3",
+    3: "ba38b86080f11c358f7bc59befdeabc4b551aa94487baef86034356dafb35b7f",
+}
 
 
 @pytest.fixture
@@ -299,7 +303,7 @@ def test_init_db_on_a_current_database_runs_no_ddl_and_keeps_everything(app):
     seen = _ddl_statements(app)
     runner = app.test_cli_runner()
     result = runner.invoke(args=["init-db"])
-    assert result.exit_code == 0 and "is up to date (schema version 2): nothing changed" in result.output
+    assert result.exit_code == 0 and "is up to date (schema version 3): nothing changed" in result.output
     assert seen == []
     assert app.test_client().get("/readyz").status_code == 200
 
@@ -308,7 +312,8 @@ def test_init_db_on_a_current_database_runs_no_ddl_and_keeps_everything(app):
     ("change", "expected"),
     [
         ("DELETE FROM schema_info", "no schema_info table|schema version 1"),
-        ("UPDATE schema_info SET version = 1", "has schema version 1; this code needs schema version 2"),
+        ("UPDATE schema_info SET version = 1", "has schema version 1; this code needs schema version 3"),
+        ("UPDATE schema_info SET version = 2", "has schema version 2; this code needs schema version 3"),
         ("UPDATE schema_info SET version = 9", "schema version 9, made by a newer version"),
         ("UPDATE schema_info SET fingerprint = 'f00'", "changed without a new SCHEMA_VERSION"),
     ],
@@ -392,12 +397,29 @@ def test_verify_stimuli_names_a_changed_or_missing_file(tmp_path, stimuli_dir):
     changed = folder / "motion" / "utt_0002" / "predicted.bvh"
     changed.write_text(changed.read_text() + "\n")
     (folder / "audio" / "utt_0004.wav").unlink()
+    # the spoken checks are verified too: a clip changed, a digit gone
+    clip = folder / "checks" / "en" / "answer-6.wav"
+    clip.write_bytes(clip.read_bytes() + b"\0\0")
+    (folder / "checks" / "ja" / "digit-3.wav").unlink()
+    # checks.json touched, its content the same: a hash check, not a date check, finds nothing there
+    checks = folder / "checks.json"
+    os.utime(checks, (checks.stat().st_atime + 3600, checks.stat().st_mtime + 3600))
     bad = runner.invoke(args=["verify-stimuli"])
     assert bad.exit_code == 1, bad.output
     lines = bad.output.strip().splitlines()
-    assert lines[0].startswith("Error: study 'fixture'") and "2 problem(s)" in lines[0]
-    assert any(str(changed) in line and "loaded with" in line for line in lines)
-    assert any("utt_0004.wav: missing" in line for line in lines)
+    assert lines[0].startswith("Error: study 'fixture'") and "4 problem(s)" in lines[0], lines
+    problems = lines[1:]
+    assert len(problems) == 4, problems
+    assert sum(str(changed) in line and "loaded with" in line for line in problems) == 1
+    assert sum("utt_0004.wav: missing" in line for line in problems) == 1
+    assert sum(str(clip) in line and "loaded with" in line for line in problems) == 1
+    assert sum(f"{folder / 'checks' / 'ja' / 'digit-3.wav'}: missing" in line for line in problems) == 1
+    assert not any("checks.json" in line for line in problems)
+    # and checks.json's content changed: a fifth problem, named
+    checks.write_text(checks.read_text() + "\n")
+    worse = runner.invoke(args=["verify-stimuli"]).output.strip().splitlines()
+    assert "5 problem(s)" in worse[0] and len(worse) == 6, worse
+    assert sum(str(checks) in line and "loaded with" in line for line in worse[1:]) == 1
 
 
 def test_a_restart_through_serve_sh_serves_without_rehashing_and_stops_on_a_bad_schema(tmp_path, stimuli_dir):
@@ -434,7 +456,7 @@ def test_a_restart_through_serve_sh_serves_without_rehashing_and_stops_on_a_bad_
     )
     assert run.returncode == 1, run.stdout + run.stderr
     assert "serve: Error:" in run.stderr
-    assert "has schema version 1; this code needs schema version 2" in run.stderr
+    assert "has schema version 1; this code needs schema version 3" in run.stderr
 
 
 def test_load_stimuli_still_refuses_another_manifest_under_the_same_study_id(tmp_path, stimuli_dir):

@@ -14,20 +14,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from page_harness import ARTIFACTS, launched_chromium
 from PIL import Image
-from playwright.sync_api import sync_playwright
 from scipy import ndimage
-from test_browser import (
-    ARTIFACTS,
-    CHROMIUM,
-    CHROMIUM_ARGS,
-    HARNESS_ORIGIN,
-    REAL_BVH,
-    STAGE_BACKGROUND_RGB,
-    THREE_DIR,
-    _serve_checkout,
-    motion_rows,
-)
+from test_browser import HARNESS_ORIGIN, REAL_BVH, STAGE_BACKGROUND_RGB, _serve_checkout, motion_rows
 
 from generator.bvh import write_bvh
 from generator.democorpus import DemoConfig, synthesize
@@ -97,17 +87,11 @@ STAGE_JS = """async ({texts, width, height, figure, times}) => {
 
 @pytest.fixture(scope="module")
 def page() -> Iterator[object]:
-    if not CHROMIUM.exists():
-        pytest.skip(f"{CHROMIUM} is absent: `make system-packages` installs Debian's chromium")
-    if not (THREE_DIR / "build" / "three.module.js").exists():
-        pytest.skip(f"{THREE_DIR} is absent: `npm ci` (or `make node-env`) installs three.js")
-    with sync_playwright() as playwright:
-        browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+    with launched_chromium() as browser:
         tab = browser.new_context(viewport={"width": 1000, "height": 700}, device_scale_factor=1).new_page()
         tab.route(f"{HARNESS_ORIGIN}/**", _serve_checkout)
         tab.goto(f"{HARNESS_ORIGIN}/")
         yield tab
-        browser.close()
 
 
 @pytest.fixture(scope="module")

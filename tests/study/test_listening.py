@@ -1,8 +1,8 @@
 """The server enforces listening (study/listening.py), on SQLite and PostgreSQL: a trial's answers are stored
 only once the server has this trial's play and the end of its audio, at least the clip's length (minus the
 stated tolerance) of server time apart; otherwise 409 with the page's message and nothing stored. Response
-times of 0, below the minimum or beyond what the server's clock allows are refused. The app's clock is
-advanced, never slept.
+times of 0, below the minimum or longer than the page was open by the server's clock are refused, and a late
+`ended` refuses nothing. The app's clock is advanced, never slept.
 """
 
 from __future__ import annotations
@@ -11,10 +11,13 @@ from datetime import UTC, datetime, timedelta
 from types import SimpleNamespace
 
 import pytest
-from studyflow import Walker, answers, row_counts
+from sqlalchemy import select
+from studyflow import LISTEN_MARGIN_S, Walker, answers, row_counts
 
+from study.db import get_session
 from study.i18n import MESSAGES
 from study.listening import LISTEN_TOLERANCE_S, RESPONSE_TIME_SLACK_S, playback
+from study.models import Participant, Trial
 from study.payload import MIN_RESPONSE_TIME_MS
 from study.testing import wav_duration_s
 
@@ -53,6 +56,7 @@ def _refused(app, w: Walker, config: dict, before: dict, *, detail: str):
         m["listen_first"] for m in MESSAGES.values()
     }
     assert detail in r.json["detail"], r.json["detail"]
+    assert "slot" not in r.json  # a side-by-side page has one playback: no slot to name
     after = row_counts(app)
     assert (after["ratings"], after["submitted"]) == (before["ratings"], before["submitted"])
 
@@ -123,17 +127,57 @@ def test_response_times_below_the_minimum_are_refused(app, response_time_ms, sta
         assert row_counts(app) == before
 
 
-def test_a_response_time_longer_than_the_server_saw_is_refused(app):
+def _stored_response_time_ms(app, w: Walker, index: int) -> int | None:
+    with app.app_context():
+        return (
+            get_session()
+            .scalars(
+                select(Trial.response_time_ms)
+                .join(Participant)
+                .where(Participant.public_id == w.public_id(), Trial.trial_index == index)
+            )
+            .one()
+        )
+
+
+def test_a_response_time_longer_than_the_page_was_open_is_refused(app):
+    """The bound runs from the save of the step before the page (here trial 0's), not from the start."""
     w, config = _at_trial_0(app)
     w.listen(config)
+    assert _post(w, config).status_code == 200
+    config = w.open_trial(1)  # opened and played to the end on the app's clock
     w.clock.advance(10)
+    open_s = _duration_s(w, config) + LISTEN_MARGIN_S + 10
     before = row_counts(app)
-    too_long = round((10 + RESPONSE_TIME_SLACK_S + 1) * 1000)
+    # longer than trial 1 was open by far more than the test's own running time, shorter than the whole visit
+    too_long = round((open_s + RESPONSE_TIME_SLACK_S + 30) * 1000)
     r = _post(w, config, {"answers": answers(4), "response_time_ms": too_long})
-    assert r.status_code == 400 and "is longer than the 10." in r.json["detail"]
+    assert r.status_code == 400, r.text
+    assert f"response_time_ms: {too_long} ms is longer than the " in r.json["detail"]
+    assert "since this page became the participant's next step (+ 5 s)" in r.json["detail"]
     assert row_counts(app) == before
-    fits = round((10 + RESPONSE_TIME_SLACK_S - 1) * 1000)
+    fits = round((open_s + RESPONSE_TIME_SLACK_S - 1) * 1000)
     assert _post(w, config, {"answers": answers(4), "response_time_ms": fits}).status_code == 200
+    assert _stored_response_time_ms(app, w, 1) == fits
+
+
+def test_an_end_event_that_reaches_the_server_late_does_not_refuse_the_answers(app):
+    """The load bench's case: the page's `ended` reached the server long after the audio ended (a restart,
+    the page's retry backoff); the page counts its response time from its own end. Every submission of that
+    page, retries too, was once refused; now it is saved with the page's time."""
+    w, config = _at_trial_0(app)
+    duration_s = _duration_s(w, config)
+    late_s, answering_s = 3 * RESPONSE_TIME_SLACK_S, 2.0
+    _event(config, w, "play", 10.0)
+    w.clock.advance(duration_s + late_s)  # the audio ended after duration_s; its event arrives late_s later
+    _event(config, w, "ended", 10.0 + 1000 * duration_s)
+    w.clock.advance(answering_s)
+    response_time_ms = round(1000 * (late_s + answering_s))  # the page's time since its own end
+    body = {"answers": answers(4), "response_time_ms": response_time_ms}
+    r = _post(w, config, body)
+    assert r.status_code == 200 and r.json["status"] == "saved", r.text
+    assert _stored_response_time_ms(app, w, 0) == response_time_ms
+    assert _post(w, config, body).json["status"] == "already_saved"
 
 
 def test_an_in_trial_check_must_be_listened_to_as_well(app):

@@ -1,7 +1,9 @@
 """The short load run of CI: `python -m bench.load` with 50 concurrent participants against gunicorn on SQLite
-and on PostgreSQL, think times compressed, then its check from the database. Only what holds on any machine is
-asserted (nothing lost or stored twice, every participant's answers a prefix, balanced lists); speed is the
-bench's to measure and report, so a slow machine may cut participants off at the run's deadline.
+and on PostgreSQL through the whole flow (the spoken sound check, every clip heard for its real length, the
+in-trial and page checks), think times compressed, then its check from the database. Only what holds on any
+machine is asserted (nothing lost or stored twice, every participant's answers a prefix with the checks in
+place, balanced lists); speed is the bench's to measure and report, so a slow machine may cut participants
+off at the run's deadline. About 2 minutes per database on 2 cores: the fixture's clips last 2-3 s.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from pathlib import Path
 
 import pytest
 from pg_server import skip_unless_reachable
-from studyflow import POSITIONS, QUESTIONS
+from studyflow import DEFINITION, POSITIONS, QUESTIONS
 
 REPO = Path(__file__).resolve().parents[2]
 N_PARTICIPANTS = 50
@@ -59,9 +61,14 @@ def test_short_load_run_loses_and_duplicates_nothing(kind, tmp_path):
     v = result["verification"]
     assert v["passed"], {name: ok for name, ok in v["checks"].items() if not ok} | v["examples"]
     assert v["lost"] == 0 and v["duplicated"] == 0 and v["stored_unconfirmed"] == 0
-    assert v["confirmed_answers"] == v["stored_answers"] >= 135 * states["completed"]
+    per_page = len(POSITIONS) * len(QUESTIONS)
+    completed = states["completed"]
+    # a completed participant's pages: the rating trials, exported, and the in-trial checks, never exported
+    assert v["confirmed_answers"] == v["stored_answers"] >= DEFINITION.n_pages * per_page * completed
+    assert v["export_rows"] == v["stored_ratings"] >= DEFINITION.n_trials * per_page * completed
+    assert v["attention_responses"] >= len(DEFINITION.attention_checks) * completed
     assert v["participants_in_db"] == N_PARTICIPANTS
     assert max(v["live_per_list"]) - min(v["live_per_list"]) <= 1
     # every confirmed trial was one answered submission (retries of a lost answer included)
     submit = result["client_latency"]["POST /p/trial/<i>"]
-    assert submit["n"] >= v["confirmed_answers"] // (len(POSITIONS) * len(QUESTIONS))
+    assert submit["n"] >= v["confirmed_answers"] // per_page

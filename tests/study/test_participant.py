@@ -18,6 +18,7 @@ from studyflow import Walker, answers, row_counts
 import study.participant as participant
 from study import create_app
 from study.db import get_session, write_transaction
+from study.definition import load_definition
 from study.models import Event, Participant, Rating, Study, Trial, TrialSlot, utcnow
 from study.testing import COMPLETION_CODE, SCREENED_OUT_CODE, csrf_from
 
@@ -57,14 +58,30 @@ def test_trial_page_follows_the_contract_and_hides_conditions(app):
         assert condition not in html, f"{condition!r} appears in the participant's trial page"
     config = w.open_trial(0)
     assert set(config) == {
-        "trial_index", "n_trials", "audio_url", "motion_urls", "prefetch", "submit_url", "events_url",
-        "csrf_token", "lang", "text", "phrases", "limits",
+        "protocol", "figure", "trial_index", "n_trials", "page", "n_pages", "audio_url", "motion_urls",
+        "positions", "stimuli", "questions", "scale", "prefetch", "submit_url", "events_url", "csrf_token",
+        "lang", "text", "phrases", "limits", "preview",
     }  # fmt: skip
+    assert (config["protocol"], config["figure"], config["page"], config["n_pages"]) == (
+        "side-by-side",
+        "humanoid",
+        1,
+        17,
+    )
+    assert config["positions"] == ["left", "centre", "right"] and not config["preview"]
+    assert [s["url"] for s in config["stimuli"]] == config["motion_urls"]
+    assert {s["kind"] for s in config["stimuli"]} == {"motion"}
+    assert config["scale"] == {
+        "min": 1,
+        "max": 7,
+        "labels": list(load_definition()[0].scale.labels[config["lang"]]),
+    }
     # the limits the server enforces on the events, from their one definition (study/payload.py)
     assert config["limits"] == {
         "event_types": ["play", "pause", "ended", "replay", "visibility_hidden", "visibility_visible",
                         "load_error"],
         "max_events_per_batch": 200,
+        "slot_required": False,
     }  # fmt: skip
     assert config["submit_url"] == "/p/trial/0" and config["events_url"] == "/p/trial/0/events"
     assert len(config["motion_urls"]) == 3 and config["prefetch"] is not None
@@ -421,7 +438,7 @@ def test_server_error_shows_a_page_without_a_trace(app, monkeypatch):
         raise RuntimeError("database exploded at line 12")
 
     w = _at_first_trial(app)
-    monkeypatch.setattr(participant, "trial_config", boom)
+    monkeypatch.setattr(participant, "page_config", boom)
     r = w.client.get("/p/trial/0")
     assert r.status_code == 500
     assert "Traceback" not in r.text and "exploded" not in r.text
