@@ -26,7 +26,7 @@ from generator.checkpoint import GestureGenerator, check_fits, load_checkpoint
 from generator.dataset import find_recordings, load_examples
 from generator.donors import choose_donors
 from generator.errors import InputError
-from generator.eval_report import definitions, write_report
+from generator.eval_report import definitions, markdown_table, write_report
 from generator.fgd import FGDConfig, load_encoder, save_encoder, train_encoder
 from generator.infer import (
     DEFAULT_KEYFRAME_FPS,
@@ -413,16 +413,7 @@ def write_checkpoint_report(
 
 def to_markdown(table: pd.DataFrame, *, title: str, notes: Sequence[str]) -> str:
     """The metrics table as GitHub Markdown with a title and explanatory notes below it."""
-    header = "| " + " | ".join(table.columns) + " |"
-    rule = "|" + "|".join("---" if c in ("system", "kind") else "---:" for c in table.columns) + "|"
-
-    def cell(v: Any) -> str:
-        if isinstance(v, float):
-            return "" if np.isnan(v) else f"{v:.4g}"
-        return str(v)
-
-    body = ["| " + " | ".join(cell(v) for v in row) + " |" for row in table.itertuples(index=False)]
-    return "\n".join([f"# {title}", "", header, rule, *body, "", *[f"- {n}" for n in notes], ""])
+    return "\n".join([f"# {title}", "", markdown_table(table), "", *[f"- {n}" for n in notes], ""])
 
 
 # ------------------------------------------------------------------------------------------------------ CLI

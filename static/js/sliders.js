@@ -172,13 +172,18 @@ function runSliders(config) {
   };
   buttons.forEach((button, k) => button.addEventListener('click', () => press(k)));
 
+  // The slot and clip time last drawn: a frame is drawn whenever either changed. Not gated on the clip's
+  // `moving`, which a read of its time elsewhere (the state below) can end before its last time was drawn.
+  let drawnSlot = null;
+  let drawnTimeS = -1;
   const tick = () => {
     if (active !== null) playbacks[active]?.clip.follow?.();
     if (active !== null && characterOf.has(active) && stage !== null) {
-      const clip = playbacks[active].clip;
-      if (clip.moving || dirty) {
-        stage.setTime(clip.now(), characterOf.get(active));
+      const timeS = playbacks[active].clip.now();
+      if (dirty || timeS !== drawnTimeS || active !== drawnSlot) {
+        stage.setTime(timeS, characterOf.get(active));
         stage.render();
+        [drawnSlot, drawnTimeS] = [active, timeS];
         frames += 1;
         state.frames = frames;
       }

@@ -187,7 +187,7 @@ def test_sliders_open_after_their_own_playback_and_one_slot_plays_at_a_time(brow
     page.click('button.play-slot[data-slot="slot1"]')
     with page.expect_response(delivered_end("slot2"), timeout=20_000):
         # pressed in the page's own frame loop, so that the click cannot come after slot 1's end
-        page.evaluate(PRESS_MIDWAY_JS, {"playing": 0, "press": "slot2", "at_s": 0.3})
+        pressed_at_s = page.evaluate(PRESS_MIDWAY_JS, {"playing": 0, "press": "slot2", "at_s": 0.3})
     state = page.evaluate("window.trialState")
     assert [s["clip"] for s in state["slots"]] == ["stopped", "ended", "idle"]
     assert state["shown"] == "slot2"
@@ -199,7 +199,8 @@ def test_sliders_open_after_their_own_playback_and_one_slot_plays_at_a_time(brow
         timeout=5_000,
     )
     state = page.evaluate("window.trialState")
-    assert 0.3 < state["slots"][0]["mixerTime"] < CLIP_S
+    # (its last frame was drawn up to a frame before the press: the page's frame loop runs before the press's)
+    assert pressed_at_s - 0.2 < state["slots"][0]["mixerTime"] <= pressed_at_s < CLIP_S
     events = [(e["slot"], e["type"]) for e in backend.events()]
     assert events == [("slot1", "play"), ("slot1", "pause"), ("slot2", "play"), ("slot2", "ended")]
     # Keyboard: arrows move the slider a point at a time and announce the band; the first value is no answer.
