@@ -32,7 +32,7 @@ from bench.load_config import LoadConfig
 from bench.load_hearing import Hearing
 from bench.load_participant import Outcome, Recorder, SimParticipant
 from bench.report import machine, machine_line, write_report
-from bench.server import DATABASES, Launch, database, database_list, start_server
+from bench.server import Launch, add_server_arguments, database, start_server
 from study.db import make_engine
 from study.definition import DEFAULT_DEFINITION, StudyDefinition, load_definition
 from study.testing import write_stimulus_folder
@@ -143,11 +143,7 @@ def print_result(result: dict) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--participants", type=int, default=LoadConfig.participants)
-    parser.add_argument(
-        "--db", type=database_list, default=",".join(DATABASES), help="comma-separated: sqlite, postgres"
-    )
-    parser.add_argument("--workers", type=int, default=LoadConfig.workers)
-    parser.add_argument("--threads", type=int, default=LoadConfig.threads)
+    add_server_arguments(parser, workers=LoadConfig.workers, threads=LoadConfig.threads)
     parser.add_argument("--think-scale", type=float, default=LoadConfig.think_scale,
                         help="multiplies every think time (0.05 for a quick run)")  # fmt: skip
     parser.add_argument("--ramp-s", type=float, default=LoadConfig.ramp_s)

@@ -30,8 +30,8 @@ from bench.server import (
     Launch,
     Server,
     ServerError,
+    add_server_arguments,
     database,
-    database_list,
     databases_problem,
     spawn_server,
     start_server,
@@ -136,11 +136,7 @@ def run_database(kind: str, config: RestartConfig, stimuli_dir: Path, workdir: P
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=RestartConfig.repeats)
-    parser.add_argument(
-        "--db", type=database_list, default=",".join(DATABASES), help="comma-separated: sqlite, postgres"
-    )
-    parser.add_argument("--workers", type=int, default=RestartConfig.workers)
-    parser.add_argument("--threads", type=int, default=RestartConfig.threads)
+    add_server_arguments(parser, workers=RestartConfig.workers, threads=RestartConfig.threads)
     parser.add_argument("--repo", type=Path, default=REPO, help="the checkout to time (default this one)")
     parser.add_argument("--stimuli", type=Path, default=None, help="a stimulus folder (default: fixture)")
     parser.add_argument("--out", type=Path, default=REPO / "bench" / "out" / "restart.json")

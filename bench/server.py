@@ -4,6 +4,7 @@ a port (through scripts/serve.sh or alone), waited on until it answers, stopped 
 
 from __future__ import annotations
 
+import argparse
 import os
 import secrets
 import signal
@@ -37,6 +38,16 @@ class ServerError(RuntimeError):
 def database_list(text: str) -> tuple[str, ...]:
     """The databases of a comma-separated option (`--db sqlite,postgres`), blanks dropped."""
     return tuple(d.strip() for d in text.split(",") if d.strip())
+
+
+def add_server_arguments(parser: argparse.ArgumentParser, *, workers: int, threads: int) -> None:
+    """The options of a bench that serves the study: --db (databases, DATABASES by default), --workers and
+    --threads (gunicorn's, defaulting to the bench config's)."""
+    parser.add_argument(
+        "--db", type=database_list, default=",".join(DATABASES), help="comma-separated: sqlite, postgres"
+    )
+    parser.add_argument("--workers", type=int, default=workers)
+    parser.add_argument("--threads", type=int, default=threads)
 
 
 def databases_problem(databases: tuple[str, ...]) -> str | None:

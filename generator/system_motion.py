@@ -18,7 +18,7 @@ from generator.audio import n_frames_for_duration
 from generator.bvh import OFFSET_ATOL, ROTATION_CHANNELS, Motion, Skeleton, read_bvh
 from generator.errors import InputError
 from generator.rotations import euler_to_matrix_joints, matrix_to_euler_joints, resample_motion
-from generator.systems import skeleton_mismatch
+from generator.systems import bvh_files, skeleton_mismatch
 
 log = logging.getLogger(__name__)
 
@@ -111,20 +111,6 @@ def fit_to_audio(
     return FittedMotion(shown.with_values(values), cut_s=0.0, held_s=held / fps)
 
 
-def _listing(folder: Path, name: str) -> dict[str, Path]:
-    """UTT -> folder/UTT.bvh (any case of .bvh); other files are not the system's motion."""
-    if not folder.is_dir():
-        raise SystemMotionError(f"--system {name}={folder}: no such folder")
-    found: dict[str, Path] = {}
-    for path in sorted(folder.iterdir()):
-        if path.suffix.lower() != ".bvh" or not path.is_file():
-            continue
-        if path.stem in found:
-            raise SystemMotionError(f"{path}: a second file for {path.stem} ({found[path.stem].name})")
-        found[path.stem] = path
-    return found
-
-
 def load_system_motion(
     name: str,
     folder: Path,
@@ -141,7 +127,7 @@ def load_system_motion(
     long), and the condition's origin for the manifest. Every file is read and checked before any is used;
     the first problem raises SystemMotionError naming the file."""
     folder = Path(folder)
-    listing = _listing(folder, name)
+    listing = bvh_files(folder, f"--system {name}'s", SystemMotionError)
     missing = [u for u in utterances if u not in listing]
     if missing:
         shown = ", ".join(str(folder / f"{u}.bvh") for u in missing[:MAX_LISTED])

@@ -25,19 +25,24 @@ class SystemsError(InputError):
     """A system folder, file or option that cannot be evaluated as asked."""
 
 
-def _listing(folder: Path, what: str) -> dict[str, Path]:
-    """NAME -> folder/NAME.bvh (any case of .bvh); other files are ignored."""
+def bvh_files(folder: Path, what: str, error: type[InputError]) -> dict[str, Path]:
+    """NAME -> folder/NAME.bvh (any case of .bvh) of `what`'s folder (e.g. "the reference"); other files are
+    ignored. A missing folder, or two files for one name, raises `error`."""
     if not folder.is_dir():
-        raise SystemsError(f"{folder}: {what} folder does not exist or is not a folder")
+        raise error(f"{folder}: {what} folder does not exist or is not a folder")
     found: dict[str, Path] = {}
     for path in sorted(folder.iterdir()):
         if path.suffix.lower() != ".bvh" or not path.is_file():
             continue
         if path.stem in found:
-            raise SystemsError(
-                f"{path}: two files named {path.stem} in {what} folder ({found[path.stem].name})"
-            )
+            raise error(f"{path}: two files named {path.stem} in {what} folder ({found[path.stem].name})")
         found[path.stem] = path
+    return found
+
+
+def _listing(folder: Path, what: str) -> dict[str, Path]:
+    """bvh_files, refusing a folder without any."""
+    found = bvh_files(folder, what, SystemsError)
     if not found:
         raise SystemsError(f"{folder}: {what} folder holds no .bvh files")
     return found

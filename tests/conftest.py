@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -149,3 +150,22 @@ def systems_stimulus_set(demo_run, tmp_path_factory) -> tuple[Path, dict]:
     cfg = StimuliConfig(study_id="demo-systems", n_utterances=5)
     manifest = make_stimuli(corpus, checkpoint, root / "set", cfg, extras=extras, progress=False)
     return root / "set", manifest
+
+
+@pytest.fixture
+def interrupted_evaluation(monkeypatch) -> SimpleNamespace:
+    """Ctrl-C during `train`'s second evaluation (epoch 2's validation), the first running as usual;
+    `.undo()` gives `train` its own evaluation back (for a resumed run)."""
+    from generator import train as train_mod
+
+    real = train_mod._evaluate
+    calls = {"n": 0}
+
+    def interrupt(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(train_mod, "_evaluate", interrupt)
+    return SimpleNamespace(undo=lambda: monkeypatch.setattr(train_mod, "_evaluate", real))

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from test_model import fitting_losses
 from torch.func import functional_call
 
 from generator.lstm import CHUNK_FRAMES, RELU_CLIP, KerasLSTM
@@ -405,14 +406,7 @@ def test_gesture_net_with_the_relu_lstm_trains_and_ignores_padding() -> None:
         for b, n in enumerate(lengths.tolist()):
             torch.testing.assert_close(batched[b, :n], net(x[b : b + 1, :n])[0], atol=1e-5, rtol=1e-5)
     net.train()
-    opt = torch.optim.Adam(net.parameters(), lr=1e-2)
-    losses = []
-    for _ in range(30):
-        loss = ((net(x, lengths) - target) ** 2).mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(loss.item())
+    losses = fitting_losses(net, x, lengths, target)
     assert losses[-1] < 0.7 * losses[0]
 
 

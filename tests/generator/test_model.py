@@ -158,18 +158,24 @@ def test_masked_batch_norm_statistics_are_those_of_real_frames() -> None:
     )
 
 
-def test_training_step_reduces_loss() -> None:
-    net = _net(dropout=0.1)
-    x, lengths = _batch()
-    target = torch.randn(3, 40, 9) * frame_mask(lengths, 40)[..., None]
+def fitting_losses(net, x, lengths, target, *, steps: int = 30) -> list[float]:
+    """The MSE after each of `steps` Adam steps (learning rate 1e-2) fitting `net` to `target`."""
     opt = torch.optim.Adam(net.parameters(), lr=1e-2)
     losses = []
-    for _ in range(30):
+    for _ in range(steps):
         loss = ((net(x, lengths) - target) ** 2).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
         losses.append(loss.item())
+    return losses
+
+
+def test_training_step_reduces_loss() -> None:
+    net = _net(dropout=0.1)
+    x, lengths = _batch()
+    target = torch.randn(3, 40, 9) * frame_mask(lengths, 40)[..., None]
+    losses = fitting_losses(net, x, lengths, target)
     assert losses[-1] < 0.7 * losses[0]
 
 

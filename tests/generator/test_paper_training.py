@@ -15,7 +15,6 @@ import soundfile as sf
 import torch
 
 from generator import cli, metrics
-from generator import train as train_mod
 from generator.audio import FeatureConfig
 from generator.bvh import Motion, Skeleton, read_bvh, write_bvh
 from generator.checkpoint import load_checkpoint
@@ -235,21 +234,11 @@ def test_revised_run_keeps_normalisation_and_the_best_epoch(data, tmp_path):
     assert row["val_wrapped_euler_mse_deg2"] == pytest.approx(row["val_euler_mse_deg2"], rel=1e-6)
 
 
-def test_an_interrupted_run_has_no_final_model(data, tmp_path, monkeypatch):
-    real = train_mod._evaluate
-    calls = {"n": 0}
-
-    def interrupt_in_epoch_two(*args, **kwargs):
-        calls["n"] += 1
-        if calls["n"] == 2:
-            raise KeyboardInterrupt
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(train_mod, "_evaluate", interrupt_in_epoch_two)
+def test_an_interrupted_run_has_no_final_model(data, tmp_path, interrupted_evaluation):
     result = train(data, _preset(paper=True, epochs=3), tmp_path / "run", progress=False)
     assert result.interrupted and result.final_path is None and result.model_path is None
     assert not (tmp_path / "run" / "final.pt").exists()
-    monkeypatch.setattr(train_mod, "_evaluate", real)
+    interrupted_evaluation.undo()
     resumed = train(data, _preset(paper=True, epochs=3), tmp_path / "run", resume=True, progress=False)
     assert resumed.final_path == tmp_path / "run" / "final.pt"
     assert torch.load(resumed.final_path, weights_only=True)["epoch"] == 3

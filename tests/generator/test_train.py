@@ -14,7 +14,6 @@ import soundfile as sf
 import torch
 
 from generator import cli, metrics
-from generator import train as train_mod
 from generator.audio import FeatureConfig
 from generator.bvh import Motion, Skeleton, write_bvh
 from generator.dataset import load_examples
@@ -151,22 +150,14 @@ def test_existing_run_and_missing_resume_are_refused(tiny_data: Path, tmp_path: 
         train(tiny_data, other, tmp_path / "run", resume=True, progress=False)
 
 
-def test_ctrl_c_keeps_the_last_completed_epoch(tiny_data: Path, tmp_path: Path, monkeypatch) -> None:
-    real = train_mod._evaluate
-    calls = {"n": 0}
-
-    def interrupt_in_epoch_two(*args, **kwargs):
-        calls["n"] += 1
-        if calls["n"] == 2:
-            raise KeyboardInterrupt
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(train_mod, "_evaluate", interrupt_in_epoch_two)
+def test_ctrl_c_keeps_the_last_completed_epoch(
+    tiny_data: Path, tmp_path: Path, interrupted_evaluation
+) -> None:
     result = train(tiny_data, _preset(epochs=5), tmp_path / "run", progress=False)
     assert result.interrupted and len(result.history) == 1
     assert torch.load(result.last_path, weights_only=True)["epoch"] == 1
     assert (tmp_path / "run" / "loss.png").is_file()
-    monkeypatch.setattr(train_mod, "_evaluate", real)
+    interrupted_evaluation.undo()
     resumed = train(tiny_data, _preset(epochs=2), tmp_path / "run", resume=True, progress=False)
     assert [h["epoch"] for h in resumed.history] == [1, 2] and not resumed.interrupted
 

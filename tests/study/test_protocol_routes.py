@@ -15,6 +15,7 @@ from protocolflow import ProtocolWalker, activate, definition_file
 from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from studyflow import row_counts
+from video_files import make_video
 
 from study.db import get_session, write_transaction
 from study.export import export_rows
@@ -403,7 +404,6 @@ def test_the_preview_shows_any_slider_or_pairwise_page_and_stores_nothing(app, s
 def _video_set(root) -> object:
     """Four utterances x (original, predicted, rnn) with `rnn` as WebM videos of the utterance's speech
     (ffmpeg, at test time): the manifest's kind video, listed by hash like the rest."""
-    make_video = pytest.importorskip("video_files").make_video
     manifest = write_stimulus_folder(
         root, study_id="videos", n_utterances=4, conditions=("original", "predicted", "rnn")
     )
