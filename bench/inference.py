@@ -1,29 +1,40 @@
-"""Inference cost of `generate`: seconds of compute per second of audio, paper preset, untrained weights.
+"""Inference cost of `generate`: compute seconds per second of audio, the paper's network, untrained weights.
 
-    python -m bench.inference [--seconds 60] [--long-minutes 10] [--device cpu] [--preset paper]
+    python -m bench.inference [--seconds 60] [--long-minutes 10] [--device cpu] [--preset paper-clipped]
                               [--counterpart] [--out bench/out/inference.json]
 
 Each measurement runs in a fresh child process (interpreter start and imports excluded from the timing) on
 synthetic demo-corpus speech: features + network + decoding/post-processing + BVH writing, timed separately
 and in total. Beside it the child's resident memory: after imports, the speech and a warm-up
-(`rss_before_mb`), the peak (ru_maxrss) reached by the features and by the network, and the peak over the
-whole run (`peak_rss_mb`), so each stage's share of the peak shows, and `added_peak_mb`, the peak less the
-memory held before: what inference adds to the process it runs in. Beside the runs, what a fresh interpreter
-holds after each import the child needs (`import_baseline`). The speech is synthesised in pieces of at most
+(`rss_before_mb`), the peak (ru_maxrss) that generate and write_bvh reach (`peak_rss_mb`, measured before the
+stages are timed alone), and `added_peak_mb`, the peak less the memory held before: what inference adds to
+the process it runs in. Beside the runs, what a fresh interpreter holds after each import the child needs
+(`import_baseline`). The speech is synthesised in pieces of at most
 SPEECH_PIECE_S (the synthesiser's own buffers for 10 minutes in one go would be the peak otherwise).
 `--counterpart` adds a row for the same network with the other recurrent layer (torch's nn.LSTM for the
 paper's ReLU LSTM; bench/train.py's `counterpart`) on the short audio.
+
+Resident memory is given two ways. `peak_rss_mb` (ru_maxrss) counts every page the process touched,
+including the libraries' code mapped from their files (torch, numba's LLVM), which the kernel shares between
+processes and can drop and re-read; `peak_private_mb` is the largest RssAnon (/proc/self/status: the
+process's own heap and arrays) seen by a thread sampling it every millisecond during the first repeat, and
+`file_backed_mb` the RssFile at the end. The default preset is `paper-clipped`: the untrained `paper`
+network (the plain ReLU LSTM) overflows to NaN after about 80 s of speech, which inference rejects, and the
+two cells cost the same (one clamp per step).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import resource
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -51,6 +62,35 @@ def _rss_mb() -> float:
 
 def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _status_mb(field: str) -> float:
+    """A memory line of /proc/self/status (RssAnon, RssFile), MB."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) / 1024
+    raise RuntimeError(f"/proc/self/status has no {field} line")
+
+
+@contextlib.contextmanager
+def _private_peak(result: dict[str, float], interval_s: float = 0.001) -> Iterator[None]:
+    """Sample RssAnon every `interval_s` while the block runs; its largest value lands in result["peak"]."""
+    done = threading.Event()
+    result["peak"] = _status_mb("RssAnon")
+
+    def sample() -> None:
+        while not done.wait(interval_s):
+            result["peak"] = max(result["peak"], _status_mb("RssAnon"))
+
+    thread = threading.Thread(target=sample, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
+        result["peak"] = max(result["peak"], _status_mb("RssAnon"))
 
 
 def _speech(seconds: float, cfg: DemoConfig) -> np.ndarray:
@@ -88,7 +128,8 @@ def _measure(
             gen, speech[: 16000 * 2], sr=cfg.sr, postprocess=postprocess
         )  # warm-up (librosa, MKL, TorchScript's profiling runs)
         del features
-        rss_before = _rss_mb()
+        rss_before, private_before = _rss_mb(), _status_mb("RssAnon")
+        private: dict[str, float] = {}
         stages: dict[str, list[float]] = {
             "features": [],
             "network": [],
@@ -96,26 +137,32 @@ def _measure(
             "write_bvh": [],
             "cpu_total": [],
         }
-        peaks: list[float] = []  # ru_maxrss after features, after the network (first repeat)
-        for _ in range(repeats):
+        peak_generate = 0.0
+        for repeat in range(repeats):
+            # generate + write_bvh first, so that their peaks are theirs; the sampler runs during the first
+            # repeat only (its thread's CPU time then counts in cpu_total); timings: the best of all repeats
+            with _private_peak(private) if repeat == 0 else contextlib.nullcontext():
+                t2, cpu = time.perf_counter(), time.process_time()
+                motion = generate_motion(gen, speech, sr=cfg.sr, postprocess=postprocess)
+                t3 = time.perf_counter()
+                write_bvh(motion, Path(tmp) / "out.bvh")
+                t4 = time.perf_counter()
+            stages["cpu_total"].append(time.process_time() - cpu)
+            if repeat == 0:
+                peak_generate = _peak_mb()
+            n_frames = motion.n_frames
+            del motion  # a repeat's arrays must not add to the next one's peak
+            # the stages alone: the features, and the network over every frame
             t0 = time.perf_counter()
             features = audio_mod.mfcc(speech, preset.features)
             t1 = time.perf_counter()
-            peaks.append(_peak_mb())
             predict(gen, features)
-            peaks.append(_peak_mb())
-            t2, cpu = time.perf_counter(), time.process_time()
-            motion = generate_motion(gen, speech, sr=cfg.sr, postprocess=postprocess)
-            t3 = time.perf_counter()
-            write_bvh(motion, Path(tmp) / "out.bvh")
-            t4 = time.perf_counter()
-            stages["cpu_total"].append(time.process_time() - cpu)
+            t5 = time.perf_counter()
+            del features
             stages["features"].append(t1 - t0)
-            stages["network"].append(t2 - t1)
+            stages["network"].append(t5 - t1)
             stages["generate_total"].append(t3 - t2)
             stages["write_bvh"].append(t4 - t3)
-            n_frames = motion.n_frames
-            del features, motion  # a repeat's arrays must not add to the next one's peak
     best = {k: min(v) for k, v in stages.items()}
     total = best["generate_total"] + best["write_bvh"]
     return {
@@ -132,12 +179,15 @@ def _measure(
         # this process's CPU time for the same work: steadier than wall time on a shared machine
         "cpu_s_per_audio_s": best["cpu_total"] / seconds,
         "rss_before_mb": rss_before,
-        # ru_maxrss only grows: how far each stage had taken it, then the post-processing and BVH writing
-        "peak_rss_after_features_mb": peaks[0],
-        "peak_rss_after_network_mb": peaks[1],
-        "peak_rss_mb": _peak_mb(),
-        # what inference adds to the process it runs in: the peak over the run less the memory held before
-        "added_peak_mb": _peak_mb() - rss_before,
+        # ru_maxrss after the first generate + write_bvh (it only grows); what they add to the process
+        "peak_rss_mb": peak_generate,
+        "added_peak_mb": peak_generate - rss_before,
+        # the process's own memory (RssAnon) before, at its sampled peak during generate + write_bvh, and
+        # the library code and other file pages resident at the end (RssFile)
+        "private_before_mb": private_before,
+        "peak_private_mb": private["peak"],
+        "added_private_mb": private["peak"] - private_before,
+        "file_backed_mb": _status_mb("RssFile"),
     }
 
 
@@ -195,7 +245,7 @@ def main() -> int:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--postprocess", default="paper", choices=POSTPROCESS)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--preset", default="paper", choices=sorted(PRESETS))
+    parser.add_argument("--preset", default="paper-clipped", choices=sorted(PRESETS))
     parser.add_argument("--out", type=Path, default=Path("bench/out/inference.json"))
     parser.add_argument("--counterpart", action="store_true", help="add the other recurrent layer's row")
     parser.add_argument("--child", type=float, help=argparse.SUPPRESS)
@@ -216,17 +266,20 @@ def main() -> int:
     print(f"preset {args.preset} on {args.device}")
     print(
         f"{'audio':>8} {'features':>9} {'network':>8} {'generate':>9} {'bvh':>6} {'total':>7} {'s/s':>7}"
-        f" {'CPU s/s':>8} {'MB before':>10} {'peak MB':>8} {'added MB':>9}  recurrent layer"
+        f" {'CPU s/s':>8} {'MB before':>10} {'peak MB':>8} {'added MB':>9} {'private':>8} {'files':>6}"
+        "  recurrent layer"
     )
     for r in rows:
         print(
             f"{r['audio_s']:7.0f}s {r['features_s']:8.3f}s {r['network_s']:7.3f}s "
             f"{r['generate_total_s']:8.3f}s {r['write_bvh_s']:5.2f}s {r['total_s']:6.2f}s "
             f"{r['s_per_audio_s']:7.4f} {r['cpu_s_per_audio_s']:8.4f} {r['rss_before_mb']:10.0f} "
-            f"{r['peak_rss_mb']:8.0f} {r['added_peak_mb']:9.0f}  {r['recurrent_layer']}"
+            f"{r['peak_rss_mb']:8.0f} {r['added_peak_mb']:9.0f} {r['peak_private_mb']:8.0f} "
+            f"{r['file_backed_mb']:6.0f}  {r['recurrent_layer']}"
         )
     print(
-        "MB before: after imports, checkpoint, speech and a warm-up; added MB: the run's peak less that. "
+        "MB before: after imports, checkpoint, speech and a warm-up; added MB: the run's peak less that; "
+        "private: the peak of the process's own memory (RssAnon), files: library code and other file pages. "
         "A fresh interpreter holds, import by import: "
         + ", ".join(f"{i['stage']} +{i['added_mb']:.0f}" for i in imports)
         + f" = {imports[-1]['rss_mb']:.0f} MB"

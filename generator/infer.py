@@ -36,8 +36,9 @@ DEFAULT_KEYFRAME_FPS = 10.0
 # Savitzky-Golay window: about a quarter of a second, quadratic, so strokes keep their accelerations.
 DEFAULT_SAVGOL_WINDOW_S = 0.25
 DEFAULT_SAVGOL_POLYORDER = 2
-# Frames per pass of the per-frame layers on long audio: the stacked input is (chunk, (2C+1) * n_mfcc).
-FRAME_CHUNK = 8192
+# Frames per pass of the per-frame layers on long audio: the stacked input is (chunk, (2C+1) * n_mfcc), for
+# the paper's features 2048 x 1326 float32, ~11 MB
+FRAME_CHUNK = 2048
 # Frames per stretch of the post-processing (slerp, matrices, Euler angles; 4096 x 51 joints: ~15 MB each)
 POST_STRETCH_FRAMES = 4096
 
@@ -59,14 +60,22 @@ def _mono(samples: np.ndarray) -> np.ndarray:
     return a
 
 
-def predict(gen: GestureGenerator, features: np.ndarray, *, threads: int | None = None) -> np.ndarray:
+def predict(
+    gen: GestureGenerator,
+    features: np.ndarray,
+    *,
+    frames: np.ndarray | None = None,
+    threads: int | None = None,
+) -> np.ndarray:
     """MFCC frames (T, n_mfcc) -> de-normalised network output (T, n_out), whole utterance in one pass.
 
     The per-frame layers before and after the recurrent layer run on stretches of FRAME_CHUNK frames (exact:
     in eval mode a frame's output depends only on its own 2C+1 inputs), the recurrent layer on the whole
     sequence (in stretches too for generator/lstm.py's KerasLSTM), so memory grows with T only by two (T, H)
-    float32 tensors and the (T, n_out) result. `threads`: torch threads on CPU (default 1, see
-    runtime.cpu_threads).
+    float32 tensors and the result. `frames`: increasing frame indices (K,) whose output alone is wanted,
+    e.g. the paper's keyframes; the result is then (K, n_out), the same rows as the whole output's (the
+    output layer is per frame). `threads`: torch threads on CPU (default 1, see runtime.cpu_threads).
+    A network whose output is not finite (a plain-ReLU LSTM can overflow on long audio) is an InferError.
     """
     model, norm, C = gen.model, gen.normaliser, gen.preset.features.context
     x = (torch.as_tensor(features, dtype=torch.float32, device=gen.device) - norm.input_mean) / norm.input_std
@@ -74,7 +83,12 @@ def predict(gen: GestureGenerator, features: np.ndarray, *, threads: int | None 
     T = x.shape[1]
     lengths = torch.tensor([T], device=gen.device)
     model.check_input(x, lengths)
-    y = np.empty((T, model.n_out), dtype=np.float64)
+    wanted = np.arange(T) if frames is None else np.asarray(frames, dtype=np.int64)
+    if wanted.ndim != 1 or (
+        wanted.size and (wanted[0] < 0 or wanted[-1] >= T or (np.diff(wanted) <= 0).any())
+    ):
+        raise InferError(f"frames must be increasing indices into the {T} frames, got {wanted!r}")
+    y = np.empty((wanted.size, model.n_out), dtype=np.float64)
     with torch.inference_mode(), cpu_threads(threads, gen.device):
         h = x.new_empty(1, T, model.cfg.hidden_units)
         for start in range(0, T, FRAME_CHUNK):
@@ -85,13 +99,27 @@ def predict(gen: GestureGenerator, features: np.ndarray, *, threads: int | None 
                 x[:, lo:hi], torch.tensor([n], device=gen.device), frame_mask(lengths.new_tensor([n]), n)
             )
             h[:, start:stop] = piece[:, start - lo : stop - lo]
+        del x, piece
         r = model.recurrent_layer(h, lengths)  # (1, T, H)
         del h
-        for start in range(0, T, FRAME_CHUNK):
-            stop = min(T, start + FRAME_CHUNK)
-            real = torch.ones(1, stop - start, dtype=torch.bool, device=gen.device)  # one utterance
-            out = model.output_layers(r[:, start:stop], real)
-            y[start:stop] = (out[0] * norm.output_std + norm.output_mean).cpu().numpy()
+        for i in range(0, wanted.size, FRAME_CHUNK):
+            rows = torch.as_tensor(wanted[i : i + FRAME_CHUNK], device=gen.device)
+            real = torch.ones(1, rows.numel(), dtype=torch.bool, device=gen.device)  # one utterance
+            out = model.output_layers(r[:, rows], real)
+            y[i : i + rows.numel()] = (out[0] * norm.output_std + norm.output_mean).cpu().numpy()
+    bad = ~np.isfinite(y).all(axis=1)
+    if bad.any():
+        first = int(wanted[int(np.argmax(bad))])
+        raise InferError(
+            f"the network's output is not finite from frame {first} ({first / gen.fps:.2f} s of "
+            f"{T / gen.fps:.2f} s) on: its recurrent layer ({model.cfg.recurrent}, activation "
+            f"{model.cfg.activation}) overflowed on this audio"
+            + (
+                ' (the plain ReLU LSTM of the paper\'s text, docs/model.md "Training the ReLU LSTM")'
+                if model.cfg.activation == "relu"
+                else ""
+            )
+        )
     return y
 
 
@@ -178,15 +206,20 @@ def generate_motion(
     samples = _mono(audio)
     if sr != cfg.sr:
         samples = audio_mod.resample(samples, orig_sr=sr, sr=cfg.sr)
-    y = predict(gen, audio_mod.mfcc(samples, cfg))  # (T, n_out)
-    orders, rep, T = gen.orders, gen.preset.target.representation, len(y)
+    features = audio_mod.mfcc(samples, cfg)  # (T, n_mfcc)
+    orders, rep, T = gen.orders, gen.preset.target.representation, len(features)
+    if postprocess == "paper":  # only the keyframes need the output layer and decoding
+        keys = keyframe_indices(T, cfg.fps, keyframe_fps)
+        y = predict(gen, features, frames=keys)  # (K, n_out)
+    else:
+        y = predict(gen, features)  # (T, n_out)
+    del features
     # the template pose in every frame, each predicted joint's three rotation channels written below, stretch
     # by stretch: memory does not grow with the audio beyond this result and the network's output
     values = np.repeat(gen.template.values[:1], T, axis=0)  # (T, C)
     cols = gen.template.skeleton.rotation_columns[list(gen.joints)].reshape(-1)  # (Jp * 3,)
-    if postprocess == "paper":  # only the keyframes need decoding
-        keys = keyframe_indices(T, cfg.fps, keyframe_fps)
-        q = rotations.quat_continuity(rotations.matrix_to_quat(decode_matrices(y[keys], orders, rep)), axis=0)
+    if postprocess == "paper":
+        q = rotations.quat_continuity(rotations.matrix_to_quat(decode_matrices(y, orders, rep)), axis=0)
         del y
 
         def matrices(a: int, b: int) -> np.ndarray:

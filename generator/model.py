@@ -20,14 +20,14 @@ the real frame counts. Padded frames never reach a real frame's output:
 The recurrent layer (`ModelConfig.activation`, `gate_activation`, `share_input_weights`, `init`). The paper
 writes g-bar as "the LSTM computation with activation by the ReLU function": Keras' LSTM(256,
 activation="relu"), in which ReLU replaces tanh for the cell candidate and the output while the gates keep
-Keras' recurrent_activation (the hard sigmoid in the Keras of 2017). The paper preset clips that ReLU at 20,
-as DeepSpeech does (activation="clipped_relu"; not in the paper's text): with the plain ReLU the network
-diverges on whole utterances (docs/model.md, "Training the ReLU LSTM"). torch's nn.LSTM has tanh built in, so
-that cell is generator/lstm.py's KerasLSTM (scripted loops with a hand-written backward pass); with tanh and
-sigmoid gates and separate directions the layer stays torch's nn.LSTM, as every checkpoint before these fields
-used. Where the paper is silent the paper preset takes Keras' defaults (`init="keras"`: glorot-uniform
-kernels, orthogonal recurrent kernels, zero biases, forget-gate bias 1; batch norm momentum 0.99, i.e.
-`bn_momentum=0.01` here, epsilon 1e-3).
+Keras' recurrent_activation (the hard sigmoid in the Keras of 2017): the `paper` preset. On the demo corpus
+that network diverges on whole utterances (docs/model.md, "Training the ReLU LSTM"); the `paper-clipped`
+preset clips the ReLU at 20, as DeepSpeech does (activation="clipped_relu"; not in the paper's text). torch's
+nn.LSTM has tanh built in, so that cell is generator/lstm.py's KerasLSTM (scripted loops with a hand-written
+backward pass); with tanh and sigmoid gates and separate directions the layer stays torch's nn.LSTM, as every
+checkpoint before these fields used. Where the paper is silent the paper's presets take Keras' defaults
+(`init="keras"`: glorot-uniform kernels, orthogonal recurrent kernels, zero biases, forget-gate bias 1; batch
+norm momentum 0.99, i.e. `bn_momentum=0.01` here, epsilon 1e-3).
 
 One W(4), b(4) or two. Equations 2-3 give both directions the same input weights W(4) and bias b(4) and each
 its own recurrent weights W_r^(f), W_r^(b). Our default reading gives each direction its own input weights

@@ -186,17 +186,19 @@ def _presets() -> dict[str, Preset]:
     # unwrapping), 100 epochs, and the final epoch's network is the one compared in Table 1.
     paper = Preset(
         "paper",
-        # the paper's recurrent layer (Keras' LSTM with a ReLU cell, generator/lstm.py) with Keras' defaults
-        # where the paper is silent: the hard-sigmoid gates of Keras before 2.3, its initialisers, batch-norm
-        # momentum 0.99 (0.01 in torch's convention). The ReLU is DeepSpeech's clipped one, min(max(0, z),
-        # 20): with the plain ReLU of the paper's text the network diverges on whole utterances (NaN from
-        # the third Adam step on the demo corpus; docs/model.md, "Training the ReLU LSTM")
-        model=ModelConfig(
-            activation="clipped_relu", gate_activation="hard_sigmoid", init="keras", bn_momentum=0.01
-        ),
+        # the paper's recurrent layer as its text writes it (Keras' LSTM with a ReLU cell candidate and
+        # output, generator/lstm.py) with Keras' defaults where the paper is silent: the hard-sigmoid gates of
+        # Keras before 2.3, its initialisers, batch-norm momentum 0.99 (0.01 in torch's convention). On the
+        # demo corpus it diverges (NaN from the third Adam step; docs/model.md, "Training the ReLU LSTM"):
+        # `paper-clipped` is the variant that trains
+        model=ModelConfig(activation="relu", gate_activation="hard_sigmoid", init="keras", bn_momentum=0.01),
         train=TrainConfig(epochs=100, model_checkpoint="final"),
         target=TargetConfig(normalise=False, unwrap=False),
     )
+    # the paper with one departure, named: DeepSpeech's clipped ReLU min(max(0, z), 20) for the cell
+    # candidate and output (the architecture the paper follows; not in its text), which bounds h at any
+    # sequence length and trains on whole utterances where the plain ReLU diverges
+    clipped = replace(paper, name="paper-clipped", model=replace(paper.model, activation="clipped_relu"))
     # the paper's baseline: the same data, parameters and loss with a simple RNN in the LSTM's place (Keras'
     # SimpleRNN: tanh, forward only, no gates)
     rnn = replace(
@@ -207,12 +209,13 @@ def _presets() -> dict[str, Preset]:
         ),
     )
     # the paper's own revision (section 8: 50 ms steps, +-30 frames, 500 epochs, no legs) with the project's
-    # training improvements: normalised and unwrapped targets, the best validation epoch
+    # training improvements: normalised and unwrapped targets, the best validation epoch, and the recurrent
+    # layer of `paper-clipped`
     revised = Preset(
         "paper-revised",
         # 50 ms steps; the window grows with the hop so that no audio between frames goes unseen
         features=replace(paper.features, hop_s=0.05, window_s=0.05, context=30),
-        model=paper.model,
+        model=clipped.model,
         train=TrainConfig(epochs=500, model_checkpoint="best"),
         target=TargetConfig(exclude_joints=LEG_JOINTS_PATTERN),
     )
@@ -230,7 +233,7 @@ def _presets() -> dict[str, Preset]:
     demo_sixd_fk = replace(
         demo, name="demo-sixd-fk", target=TargetConfig(representation="sixd", fk_loss_weight=0.1)
     )
-    return {p.name: p for p in (paper, revised, rnn, demo, demo_rnn, demo_sixd, demo_sixd_fk)}
+    return {p.name: p for p in (paper, clipped, revised, rnn, demo, demo_rnn, demo_sixd, demo_sixd_fk)}
 
 
 PRESETS: dict[str, Preset] = _presets()

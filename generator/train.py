@@ -233,7 +233,7 @@ def _train(
                 loss_sum, frames = 0.0, 0
                 order = batches(len(fit_data.names), preset.train.batch_size, shuffle)
                 bar = progress_bar(order, enabled=progress, desc=f"epoch {epoch}/{n_epochs}", leave=False)
-                for idx in bar:
+                for step, idx in enumerate(bar, start=1):
                     x, y, lengths = collate(fit_data, idx, device)
                     pred = model(x, lengths, with_context=fit_data.context > 0)
                     s, n = objective(pred, y, frame_mask(lengths, y.shape[1]))
@@ -242,7 +242,10 @@ def _train(
                     if preset.train.grad_clip_norm is not None:
                         clip_gradient_norm(model.parameters(), preset.train.grad_clip_norm)
                     optimizer.step()
-                    loss_sum, frames = loss_sum + float(s.detach()), frames + n
+                    batch_loss = float(s.detach())
+                    loss_sum, frames = loss_sum + batch_loss, frames + n
+                    if not math.isfinite(batch_loss) and not weights_finite(model):
+                        _stop_diverged(out_dir, history, preset, seed, unit, (epoch, step, batch_loss / n))
                 val_loss, val_mse, val_wrapped = _evaluate(
                     model, val_data, objective, norm, preset.train.batch_size, device
                 )
@@ -295,6 +298,43 @@ def _train(
         mean_pose_val_euler_mse_deg2=mean_pose[0],
         mean_pose_val_wrapped_euler_mse_deg2=mean_pose[1],
         interrupted=interrupted,
+    )
+
+
+def weights_finite(model: torch.nn.Module) -> bool:
+    """Whether every parameter and buffer is finite: once one is not, no later step can bring it back."""
+    tensors = (*model.parameters(), *model.buffers())
+    return all(bool(torch.isfinite(t).all()) for t in tensors if t.is_floating_point())
+
+
+def _stop_diverged(
+    out_dir: Path,
+    history: list[dict[str, float]],
+    preset: Preset,
+    seed: int,
+    unit: str,
+    where: tuple[int, int, float],
+) -> None:
+    """The weights are NaN or inf after a step: write what the finished epochs logged, raise TrainError."""
+    epoch, step, loss = where
+    if history:
+        write_history(out_dir, history)
+        plot_history(out_dir, history, f"{preset.name} (seed {seed})", unit)
+        kept = (
+            f"{len(history)} finished epochs in {out_dir / 'history.csv'}; best.pt and last.pt hold the "
+            "last finite epoch"
+        )
+    else:
+        kept = "no epoch had finished, so no checkpoint was written"
+    hint = ""
+    if preset.model.activation == "relu" and preset.model.recurrent == "lstm":
+        hint = (
+            "; the plain ReLU LSTM of the paper's text can grow without bound over long sequences "
+            '(docs/model.md, "Training the ReLU LSTM"): preset paper-clipped clips it at 20 and trains'
+        )
+    raise TrainError(
+        f"{preset.name}: training diverged at epoch {epoch}, step {step}: the batch loss is {loss:g} {unit} "
+        f"and the network's weights are no longer finite, so training stopped ({kept}){hint}"
     )
 
 

@@ -302,3 +302,39 @@ def test_postprocessing_in_stretches_equals_the_whole_sequence(
         monkeypatch.setattr(infer, "POST_STRETCH_FRAMES", stretch)
         motion = generate_motion(gen, audio, sr=SR, postprocess=postprocess)
         np.testing.assert_array_equal(motion.values, whole.values, err_msg=f"stretches of {stretch} frames")
+
+
+def test_predicting_chosen_frames_gives_those_rows_of_the_whole_output(checkpoint: Path) -> None:
+    """generate's paper post-processing asks the network for its keyframes only (the output layer is per
+    frame): the rows are those of the whole output, in stretches shorter than the frames asked for too."""
+    gen = load_checkpoint(checkpoint)
+    features = mfcc(_speech(3.1), gen.preset.features)
+    whole = predict(gen, features)
+    keys = keyframe_indices(len(features), gen.fps, DEFAULT_KEYFRAME_FPS)
+    np.testing.assert_array_equal(predict(gen, features, frames=keys), whole[keys])
+    np.testing.assert_array_equal(predict(gen, features, frames=np.array([], dtype=int)), whole[:0])
+    for bad in ([3, 3], [5, 2], [-1, 4], [0, len(features)], [[0, 1]]):
+        with pytest.raises(infer.InferError, match=f"increasing indices into the {len(features)} frames"):
+            predict(gen, features, frames=np.array(bad))
+
+
+def test_a_network_output_that_overflows_is_an_error_naming_its_first_frame(
+    checkpoint: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A plain-ReLU LSTM can overflow over long audio (docs/model.md): inference says from which frame and
+    second on, instead of writing NaN angles or failing later on the motion's values."""
+    gen = load_checkpoint(checkpoint)
+    features = mfcc(_speech(2.0), gen.preset.features)
+    recurrent = gen.model.recurrent_layer
+
+    def overflowing(h, lengths):
+        r = recurrent(h, lengths).clone()
+        r[:, 40:] = float("inf")
+        return r
+
+    monkeypatch.setattr(gen.model, "recurrent_layer", overflowing)
+    expected = f"not finite from frame 40 \\({40 / gen.fps:.2f} s of {len(features) / gen.fps:.2f} s\\) on"
+    with pytest.raises(infer.InferError, match=expected):
+        predict(gen, features)
+    with pytest.raises(infer.InferError, match="not finite from frame 40 "):
+        generate_motion(gen, _speech(2.0), sr=SR, postprocess="paper")  # keyframes only: 40 is one

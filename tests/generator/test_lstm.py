@@ -5,6 +5,7 @@ GestureNet picks it (generator/model.py)."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -377,14 +378,16 @@ def test_gesture_net_uses_keras_lstm_for_the_paper_cell() -> None:
 
 
 def test_paper_preset_uses_the_paper_recurrent_layer() -> None:
-    """The issue: the paper preset had torch's tanh LSTM; it is Keras' LSTM with (DeepSpeech's clipped) ReLU,
-    Keras' hard-sigmoid gates and initialisers."""
-    preset = get_preset("paper")
+    """The issue: the paper preset had torch's tanh LSTM; it is Keras' LSTM with the plain ReLU of the paper's
+    text, Keras' hard-sigmoid gates and initialisers; paper-clipped differs only in DeepSpeech's ceiling."""
+    preset, clipped = get_preset("paper"), get_preset("paper-clipped")
     net = GestureNet(preset.model, n_mfcc=preset.features.n_mfcc, context=preset.features.context, n_out=153)
     assert isinstance(net.recurrent, KerasLSTM)
-    assert net.recurrent.activation == "clipped_relu" and net.recurrent.hidden_size == 256
+    assert net.recurrent.activation == "relu" and net.recurrent.hidden_size == 256
     assert net.recurrent.gate_activation == "hard_sigmoid"
     assert preset.model.init == "keras" and preset.model.bn_momentum == pytest.approx(0.01)
+    assert clipped.model == replace(preset.model, activation="clipped_relu")
+    assert replace(clipped, name="paper", model=preset.model) == preset
 
 
 def test_gesture_net_with_the_relu_lstm_trains_and_ignores_padding() -> None:

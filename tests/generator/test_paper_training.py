@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,7 @@ from generator.presets import PRESETS, Preset, TargetConfig, TrainConfig, get_pr
 from generator.rotations import resample_motion
 from generator.split import SplitConfig
 from generator.targets import encode_targets
-from generator.train import HISTORY_COLUMNS, train
+from generator.train import HISTORY_COLUMNS, TrainError, train
 
 SR = 16000
 
@@ -92,15 +93,19 @@ def test_paper_presets_regress_the_bvh_angles_and_keep_the_final_epoch():
         assert preset.features == FeatureConfig()  # 10 ms hop, 25 ms window, +-25 frames, 26 MFCC
     assert rnn.model.recurrent == "rnn" and not rnn.model.bidirectional
     assert paper.model.recurrent == "lstm" and paper.model.bidirectional and paper.model.hidden_units == 256
-    # the paper's recurrent layer: Keras' LSTM(256) with the ReLU clipped at 20 as in DeepSpeech (the plain
-    # ReLU diverges), Keras' 2017 defaults: hard-sigmoid gates, its initialisers, momentum 0.99
-    assert (paper.model.activation, paper.model.gate_activation) == ("clipped_relu", "hard_sigmoid")
+    # the paper's recurrent layer: Keras' LSTM(256, activation="relu") as the text writes it, Keras' 2017
+    # defaults: hard-sigmoid gates, its initialisers, momentum 0.99
+    assert (paper.model.activation, paper.model.gate_activation) == ("relu", "hard_sigmoid")
     assert (paper.model.init, paper.model.bn_momentum) == ("keras", 0.01)
     assert paper.train.window_frames is None and paper.train.grad_clip_norm is None  # whole utterances
     assert paper.train.learning_rate == 1e-3  # Keras' Adam default
     # Keras' SimpleRNN: tanh, and none of the LSTM's gates
     assert (rnn.model.activation, rnn.model.gate_activation) == ("tanh", "sigmoid")
-    assert get_preset("paper-revised").model == paper.model
+    # paper-clipped: the one named departure, DeepSpeech's ceiling of 20 on that ReLU; the revision uses it
+    clipped = get_preset("paper-clipped")
+    assert clipped.model.activation == "clipped_relu" and clipped.name == "paper-clipped"
+    assert replace(clipped, name="paper", model=paper.model) == paper
+    assert get_preset("paper-revised").model == clipped.model
 
 
 def test_revised_preset_keeps_our_improvements():
@@ -253,6 +258,29 @@ def test_train_command_names_the_model_and_the_papers_loss(data, tmp_path, monke
     assert f"model {out / 'final.pt'} (final epoch 1)" in captured.out
     assert "deg^2" in captured.out and "Table 1" in captured.out
     assert "val_euler_mse_deg2" in captured.err  # the per-epoch log line
+
+
+def _diverging_preset() -> Preset:
+    """The paper's plain-ReLU LSTM at a step size that overflows it within two steps."""
+    p = _preset(paper=True, epochs=3)
+    model = ModelConfig(hidden_units=12, activation="relu", gate_activation="hard_sigmoid", init="keras")
+    return replace(p, name="tiny-relu", model=model, train=replace(p.train, learning_rate=1e4))
+
+
+def test_training_stops_when_the_weights_diverge_and_says_where(data, tmp_path, monkeypatch, capsys):
+    """The paper's ReLU LSTM can diverge (docs/model.md): training stops at the step that left the weights
+    non-finite rather than running its remaining epochs on NaN, and names the variant that trains."""
+    with pytest.raises(TrainError) as info:
+        train(data, _diverging_preset(), tmp_path / "run", progress=False)
+    message = str(info.value)
+    assert message.startswith("tiny-relu: training diverged at epoch 1, step 2: the batch loss is nan deg^2")
+    assert "no epoch had finished" in message and "preset paper-clipped" in message
+    assert not (tmp_path / "run" / "best.pt").exists() and not (tmp_path / "run" / "final.pt").exists()
+    # the command line: exit 1 with the message, as for any input it cannot use
+    monkeypatch.setitem(PRESETS, "tiny-relu", _diverging_preset())
+    argv = ["train", str(data), "--preset", "tiny-relu", "-o", str(tmp_path / "cli"), "--no-progress"]
+    assert cli.main(argv) == 1
+    assert "error: tiny-relu: training diverged at epoch 1, step 2" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------------------------------------ checkpoints
